@@ -54,6 +54,7 @@ def control_step(n_steps: int = 5000) -> dict[str, float]:
         SphereTip(),
         AdmittanceGains(0.2, 0.5),
         PressTargets(force_profile("step", 8.0), 8.0, foam.limits.max_depth_mm),
+        contact_layer_mm=foam.contact_layer_mm,
     )
     ctl.reset()
     frame_period = 1 / 60

@@ -124,6 +124,13 @@ def simulate_cmd(
     noise_n: Annotated[float, typer.Option("--noise-n", help="Taxel force noise sd, N.")] = 0.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     material_file: MaterialFiles = None,
+    reading: Annotated[
+        str,
+        typer.Option(
+            help="How the contact force enters the PDE: traction (superseded, the default "
+            "until calibrate moves) or contact-layer (docs/model.md §1)."
+        ),
+    ] = "traction",
 ) -> None:
     """Open-loop ramp-and-hold press on the built-in plant: watch the material relax or creep.
 
@@ -143,6 +150,7 @@ def simulate_cmd(
         noise_n=noise_n,
         material_files=material_file or [],
         progress=sys.stderr.isatty() and not as_json,
+        reading=reading,
     )
     table = result.table(every)
     if as_json:

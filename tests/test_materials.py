@@ -52,14 +52,16 @@ def test_unknown_material_lists_the_known_ones(catalogue):
         assert name in str(exc.value)
 
 
-def test_mapping_reproduces_the_layer_stiffness():
-    """β ε α coth(αδ) = E* α coth(αδ): E*/δ for a thin layer, E*/ℓ for a thick one."""
+def test_traction_mapping_reproduces_the_layer_stiffness():
+    """Traction reading: β ε α coth(αδ) = E* α coth(αδ): E*/δ thin, E*/ℓ thick."""
     e, nu = 2.0, 0.3
     estar = e / (1 - nu**2)
-    thin = theta_from_mechanics(Mechanics(0.3, 0.5, 0.5, youngs_modulus_mpa=e, poisson=nu))
+    mech_thin = Mechanics(0.3, 0.5, 0.5, youngs_modulus_mpa=e, poisson=nu)
+    thin, layer = theta_from_mechanics(mech_thin, 5.0, "traction")
+    assert layer is None
     assert face_stiffness(thin, 0.5) == pytest.approx(estar / 0.5, rel=0.01)
     mech = Mechanics(0.3, 0.5, 200.0, youngs_modulus_mpa=e, poisson=nu)
-    thick = theta_from_mechanics(mech)
+    thick, _ = theta_from_mechanics(mech, 5.0, "traction")
     assert face_stiffness(thick, 200.0) == pytest.approx(estar / mech.decay_length, rel=1e-9)
     assert thick.gamma == pytest.approx(0.3)
     assert -1 / thick.lam == pytest.approx(0.6)
@@ -153,3 +155,42 @@ def test_non_positive_thickness_is_refused(tmp_path):
     )
     with pytest.raises(MaterialError, match="thickness"):
         resolve_material(str(f))
+
+
+def test_contact_layer_mapping_gives_the_boussinesq_modulus_and_the_layer():
+    """Contact layer: β ε = E*/2 (the scalar half-space's compliance is Boussinesq's),
+    and h solves (k h + K)/(β h/γ + K) = E∞/E0 at the reference contact."""
+    from catchctl.model.material import contact_stiffness
+
+    e, nu, force = 2.0, 0.3, 10.0
+    estar = e / (1 - nu**2)
+    mech = Mechanics(0.3, 0.5, 20.0, youngs_modulus_mpa=e, poisson=nu)
+    theta, layer = theta_from_mechanics(mech, force, "contact-layer")
+    assert theta.beta * theta.epsilon == pytest.approx(estar / 2, rel=1e-12)
+    a = (3 * force * 13.0 / (4 * estar)) ** (1 / 3)
+    k_ref = contact_stiffness(estar, a)
+    k = -theta.lam * theta.beta
+    ratio = (k * layer + k_ref) / (theta.beta * layer / theta.gamma + k_ref)
+    assert ratio == pytest.approx(0.5, rel=1e-12)
+
+
+def test_contact_layer_material_files_are_checked(tmp_path):
+    """A θ whose layer cannot relax (−λγ ≥ 1), a bad layer, a layer beside mechanics."""
+    base = (
+        'name = "gel"\nsample = { cross_section = "rectangle", width_mm = 40.0, '
+        "height_mm = 40.0, thickness_mm = 10.0 }\nlimits = { max_force_n = 10.0, "
+        "max_depth_mm = 2.0 }\n"
+    )
+    cases = {
+        "theta = { epsilon = 10.0, a1 = 1.0, a2 = 2.0, lambda = -1.0 }\n": "beta/k > gamma",
+        "theta = { epsilon = 10.0, a1 = 1.0, a2 = 0.5, lambda = -1.0 }\n"
+        "contact_layer_mm = -1.0\n": "contact_layer_mm",
+        "mechanics = { youngs_modulus_mpa = 1.0, poisson = 0.3, relaxation_time_s = 0.3 }\n"
+        "contact_layer_mm = 3.0\n": "contact_layer_mm",
+    }
+    for i, (body, expected) in enumerate(cases.items()):
+        path = tmp_path / f"gel{i}.toml"
+        path.write_text(base + body)
+        with pytest.raises(MaterialError) as exc:
+            resolve_material(str(path), reading="contact-layer")
+        assert expected in str(exc.value) and str(path) in str(exc.value)

@@ -225,6 +225,7 @@ def test_ctrl_c_retracts_stops_and_leaves_a_complete_log(tmp_path, catalogue):
         SphereTip(),
         AdmittanceGains(0.2, 0.5),
         PressTargets(force_profile("step", 8.0), 8.0, foam.limits.max_depth_mm),
+        contact_layer_mm=foam.contact_layer_mm,
     )
 
     class CtrlC:

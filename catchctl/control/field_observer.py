@@ -33,10 +33,21 @@ class FieldObserver:
         The fingertip's shape.
     frame_period_s : float
         Sensor frame period (the observer's step), s.
+    contact_layer_mm : float or None
+        The sample's contact layer (the plant's reading, docs/model.md §1).
     """
 
-    def __init__(self, grid: Grid, theta: Theta, template: Template, frame_period_s: float):
-        self._copy = ViscoelasticPlant(grid, theta, dt=frame_period_s, scheme="bdf2")
+    def __init__(
+        self,
+        grid: Grid,
+        theta: Theta,
+        template: Template,
+        frame_period_s: float,
+        contact_layer_mm: float | None = None,
+    ):
+        self._copy = ViscoelasticPlant(
+            grid, theta, dt=frame_period_s, scheme="bdf2", contact_layer_mm=contact_layer_mm
+        )
         self.template = template
         self.frame_period_s = float(frame_period_s)
         self._last_t: float | None = None

@@ -75,6 +75,8 @@ class QuasiStaticPlanner:
     force_cap_n : float, optional
         Stop tabulating past the depth where the force exceeds this (the table then
         spans only the useful range, finely); default: the whole safe depth.
+    contact_layer_mm : float or None
+        The sample's contact layer (the plant's reading, docs/model.md §1).
     """
 
     def __init__(
@@ -85,11 +87,14 @@ class QuasiStaticPlanner:
         max_depth_mm: float,
         levels: int = 48,
         force_cap_n: float | None = None,
+        contact_layer_mm: float | None = None,
     ) -> None:
         if not np.isfinite(max_depth_mm) or max_depth_mm <= 0:
             raise InputError(f"planner depth range must be > 0 mm, got {max_depth_mm!r}")
         self.grid, self.theta, self.template = grid, theta, template
-        static = ViscoelasticPlant(grid, theta, dt=1.0, scheme="static")
+        static = ViscoelasticPlant(
+            grid, theta, dt=1.0, scheme="static", contact_layer_mm=contact_layer_mm
+        )
         span = float(max_depth_mm)
         if force_cap_n is not None:
             # a coarse pass finds the depth where the force passes the cap

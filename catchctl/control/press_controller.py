@@ -128,6 +128,8 @@ class PressController:
         Control step, s (1 ms).
     frame_period_s : float
         Sensor frame period, s (the observer's step).
+    contact_layer_mm : float or None
+        The sample's contact layer (the plant's reading, docs/model.md §1).
     """
 
     def __init__(
@@ -139,11 +141,17 @@ class PressController:
         targets: PressTargets,
         dt: float = 1e-3,
         frame_period_s: float = 1 / 60,
+        contact_layer_mm: float | None = None,
     ) -> None:
         self.grid, self.theta, self.template = grid, theta, template
         self.gains, self.targets, self.dt = gains, targets, dt
         self.planner = QuasiStaticPlanner(
-            grid, theta, template, targets.max_depth_mm, force_cap_n=3 * targets.nominal_force_n
+            grid,
+            theta,
+            template,
+            targets.max_depth_mm,
+            force_cap_n=3 * targets.nominal_force_n,
+            contact_layer_mm=contact_layer_mm,
         )
         nominal = self.planner.plan(targets.nominal_force_n)
         compliance = nominal.compliance_mm_per_n
@@ -153,7 +161,7 @@ class PressController:
         self.admittance = AdmittanceFilter(a1, theta.gamma * a1, gains, dt, hold="zoh")
         eps_star, lam_star = inner_loop_coefficients(theta.epsilon, theta.lam, gains)
         self.boundary = BoundaryController.from_grid(grid, eps_star, lam_star)
-        self.observer = FieldObserver(grid, theta, template, frame_period_s)
+        self.observer = FieldObserver(grid, theta, template, frame_period_s, contact_layer_mm)
         self.limiter = RateLimiter(targets.max_speed_mm_s, dt)
         self._cell_area = grid.cell_area
         # ∫k φ_d for every tabulated reference, and the contact-set sizes: the inner loop

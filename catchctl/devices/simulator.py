@@ -93,7 +93,13 @@ class SimulatedStation:
         self.config = config or SimulatorConfig()
         cfg = self.config
         self.grid = material.sample.grid(cfg.lateral_spacing_mm, cfg.depth_cells)
-        self.plant = ViscoelasticPlant(self.grid, material.theta, cfg.dt, cfg.scheme)  # type: ignore[arg-type]
+        self.plant = ViscoelasticPlant(
+            self.grid,
+            material.theta,
+            cfg.dt,
+            cfg.scheme,  # type: ignore[arg-type]
+            contact_layer_mm=material.contact_layer_mm,
+        )
         self._layout = load_m2826_layout()
         self.sensor = SensorModel(
             self._layout,
@@ -121,6 +127,7 @@ class SimulatedStation:
                 "device": "sim",
                 "material": material.name,
                 "true_theta": material.theta.as_dict(),
+                "contact_layer_mm": material.contact_layer_mm,
                 "grid": self.grid.describe(),
                 "template": cfg.template.describe(),
                 "plant_dt_s": cfg.dt,

@@ -18,11 +18,14 @@ from typing import Any
 
 from catchctl.errors import MaterialError
 from catchctl.model.material import (
+    DEFAULT_READING,
+    READINGS,
     Limits,
     Material,
     Mechanics,
     Sample,
     Theta,
+    default_contact_layer,
     loss_factor_to_relaxation_time,
     theta_from_mechanics,
 )
@@ -39,6 +42,7 @@ _MATERIAL_KEYS = {
     "limits",
     "notes",
     "name",
+    "contact_layer_mm",
 }
 _THETA_KEYS = {"epsilon", "a1", "a2", "lambda"}
 _MECHANICS_KEYS = {
@@ -50,6 +54,7 @@ _MECHANICS_KEYS = {
     "relaxed_ratio",
     "face_stiffness_n_mm3",
     "decay_length_mm",
+    "reference_contact_radius_mm",
 }
 _SAMPLE_KEYS = {"cross_section", "width_mm", "height_mm", "diameter_mm", "thickness_mm"}
 _LIMIT_KEYS = {"max_force_n", "max_depth_mm", "target_force_n"}
@@ -100,11 +105,18 @@ def _mechanics(where: str, raw: Mapping[str, Any], thickness: float) -> Mechanic
         poisson=m.get("poisson"),
         face_stiffness_n_mm3=m.get("face_stiffness_n_mm3"),
         decay_length_mm=m.get("decay_length_mm"),
+        reference_contact_radius_mm=m.get("reference_contact_radius_mm"),
     )
 
 
-def material_from_mapping(name: str, raw: Mapping[str, Any], source: str) -> Material:
-    """Build a :class:`Material` from one parsed TOML table; errors name the source and key."""
+def material_from_mapping(
+    name: str, raw: Mapping[str, Any], source: str, reading: str = DEFAULT_READING
+) -> Material:
+    """Build a :class:`Material` from one parsed TOML table; errors name the source and key.
+
+    ``reading`` is how the contact force enters the PDE (docs/model.md §1); the mapping
+    from mechanics, and the contact layer, depend on it.
+    """
     where = f"{source} [{name}]"
     unknown = sorted(set(raw) - _MATERIAL_KEYS)
     if unknown:
@@ -133,30 +145,49 @@ def material_from_mapping(name: str, raw: Mapping[str, Any], source: str) -> Mat
             if missing:
                 raise MaterialError(f"{where}: theta needs '{missing[0]}'")
             theta = Theta(t["epsilon"], t["a1"], t["a2"], t["lambda"])
+            layer = None
+            if reading == "contact-layer":
+                given = raw.get("contact_layer_mm")
+                layer = default_contact_layer(theta) if given is None else given
+                layer = _finite_key(where, "contact_layer_mm", layer)
         else:
+            if "contact_layer_mm" in raw:
+                raise MaterialError(
+                    f"{where}: 'contact_layer_mm' goes with 'theta'; mechanics derive it"
+                )
             mechanics = _mechanics(where, raw["mechanics"], sample.thickness_mm)
-            theta = theta_from_mechanics(mechanics)
+            theta, layer = theta_from_mechanics(mechanics, limits.target_force_n, reading)
     except MaterialError as exc:
         msg = str(exc)
         raise MaterialError(msg if msg.startswith(where) else f"{where}: {msg}") from None
     aliases = raw.get("aliases", [])
     if not isinstance(aliases, list) or not all(isinstance(a, str) for a in aliases):
         raise MaterialError(f"{where}: 'aliases' must be a list of strings")
-    return Material(
-        name=name,
-        description=str(raw.get("description", name)),
-        theta=theta,
-        sample=sample,
-        limits=limits,
-        aliases=tuple(aliases),
-        mechanics=mechanics,
-        notes=str(raw.get("notes", "")),
-        source=source,
-        extra={"class": raw.get("class", "")},
-    )
+    try:
+        return Material(
+            name=name,
+            description=str(raw.get("description", name)),
+            theta=theta,
+            sample=sample,
+            limits=limits,
+            aliases=tuple(aliases),
+            contact_layer_mm=layer,
+            mechanics=mechanics,
+            notes=str(raw.get("notes", "")),
+            source=source,
+            extra={"class": raw.get("class", "")},
+        )
+    except MaterialError as exc:
+        raise MaterialError(f"{where}: {exc}") from None
 
 
-def _parse_file(text: str, source: str) -> list[Material]:
+def _finite_key(where: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise MaterialError(f"{where}: '{key}' must be a number, got {value!r}")
+    return float(value)
+
+
+def _parse_file(text: str, source: str, reading: str = DEFAULT_READING) -> list[Material]:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -165,9 +196,9 @@ def _parse_file(text: str, source: str) -> list[Material]:
         tables = data["materials"]
         if not isinstance(tables, Mapping) or not tables:
             raise MaterialError(f"{source}: [materials] must hold one table per material")
-        return [material_from_mapping(n, t, source) for n, t in tables.items()]
+        return [material_from_mapping(n, t, source, reading) for n, t in tables.items()]
     if "name" in data:
-        return [material_from_mapping(str(data["name"]), data, source)]
+        return [material_from_mapping(str(data["name"]), data, source, reading)]
     raise MaterialError(f"{source}: expected [materials.NAME] tables or a top-level 'name'")
 
 
@@ -201,11 +232,15 @@ class Catalogue:
         raise MaterialError(f"unknown material {name!r}; known: {', '.join(self.names())}")
 
 
-def load_catalogue(extra_files: Iterable[str | Path] = ()) -> Catalogue:
+def load_catalogue(
+    extra_files: Iterable[str | Path] = (), reading: str = DEFAULT_READING
+) -> Catalogue:
     """The packaged library plus ``extra_files`` (user TOML), later ones overriding."""
+    if reading not in READINGS:
+        raise MaterialError(f"unknown reading {reading!r}: use one of {', '.join(READINGS)}")
     cat = Catalogue()
     text = resources.files("catchctl.materials").joinpath("data/library.toml").read_text("utf-8")
-    for m in _parse_file(text, "library.toml"):
+    for m in _parse_file(text, "library.toml", reading):
         cat.add(m)
     for path in extra_files:
         p = Path(path)
@@ -213,24 +248,26 @@ def load_catalogue(extra_files: Iterable[str | Path] = ()) -> Catalogue:
             body = p.read_text("utf-8")
         except OSError as exc:
             raise MaterialError(f"cannot read material file {p}: {exc.strerror}") from None
-        for m in _parse_file(body, str(p)):
+        for m in _parse_file(body, str(p), reading):
             cat.add(m)
     return cat
 
 
-def resolve_material(name_or_path: str, extra_files: Iterable[str | Path] = ()) -> Material:
+def resolve_material(
+    name_or_path: str, extra_files: Iterable[str | Path] = (), reading: str = DEFAULT_READING
+) -> Material:
     """A material by name/alias, or the single material in a ``.toml`` file's path."""
     if name_or_path.endswith(".toml"):
         path = Path(name_or_path)
-        cat = load_catalogue([*extra_files, path])
+        cat = load_catalogue([*extra_files, path], reading)
         try:
             body = path.read_text("utf-8")
         except OSError as exc:
             raise MaterialError(f"cannot read material file {path}: {exc.strerror}") from None
-        materials = _parse_file(body, str(path))
+        materials = _parse_file(body, str(path), reading)
         if len(materials) != 1:
             raise MaterialError(
                 f"{path} holds {len(materials)} materials; name one with --material"
             )
         return cat.get(materials[0].name)
-    return load_catalogue(extra_files).get(name_or_path)
+    return load_catalogue(extra_files, reading).get(name_or_path)

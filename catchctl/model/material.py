@@ -17,19 +17,69 @@ from catchctl.errors import MaterialError
 from catchctl.model.grid import Grid, disk_grid, rectangle_grid
 
 __all__ = [
+    "BULK_SPEEDUP",
+    "CONTACT_STIFFNESS_FACTOR",
+    "DEFAULT_READING",
+    "FINGERTIP_RADIUS_MM",
+    "FREE_FACE_LAG",
+    "LAYER_RELAXED_SHARE",
+    "READINGS",
     "REFERENCE_CONTACT_RADIUS_MM",
     "Limits",
     "Material",
     "Mechanics",
     "Sample",
     "Theta",
+    "contact_stiffness",
+    "default_contact_layer",
     "face_stiffness",
+    "hertz_contact_radius",
     "loss_factor_to_relaxation_time",
     "theta_from_mechanics",
 ]
 
+READINGS = ("traction", "contact-layer")
+"""How the contact force enters the PDE (docs/model.md §1): the superseded face traction,
+or the contact layer."""
+
+DEFAULT_READING = "traction"
+"""The reading the library and the simulator use until calibrate's identification has
+moved to the contact layer (docs/model.md §8); ``--reading contact-layer`` opts in."""
+
 REFERENCE_CONTACT_RADIUS_MM = 4.0
-"""Contact-patch radius that scales the default decay length (about a fingertip's)."""
+"""Contact radius at which a material given by θ alone relaxes to its default ratio, mm;
+under the traction reading, the scale of the default decay length."""
+
+FINGERTIP_RADIUS_MM = 13.0
+"""Radius of the default fingertip (``sphere:13``), whose contact sets the mapping, mm."""
+
+BULK_SPEEDUP = 32.0
+"""κ: the bulk's diffusion time over the reference contact radius is ``γ / κ``.
+
+The bulk is the elastic path of the contact (docs/model.md §1); it must settle well within
+the relaxation time for the resultant to relax with ``γ``. κ = 32 keeps the fitted
+relaxation time of the library's soft samples within a few per cent of ``γ`` at their
+target force (tests/test_plant_viscoelasticity.py); the step stays implicit and stable.
+"""
+
+LAYER_RELAXED_SHARE = 0.02
+"""The contact layer's own relaxed ratio ``−λγ`` as a share of the material's E∞/E0.
+
+The layer's relaxed stiffness ``k h`` is a local (Winkler) spring beside the bulk's
+elastic one; a small share keeps the static force–depth curve that of the bulk.
+"""
+
+FREE_FACE_LAG = 1.2
+"""Factor by which the free face's sinking-in lengthens the fitted times: ``γ = τ / 1.2``.
+
+The free face around the contact carries the layer too, so it sinks in on the layer's
+time scale and drags the contact's force with it; measured on the library's soft samples
+(default grid, 13 mm sphere at the target force), relaxation and retardation times came
+out 11–18 % longer than γ and γ/(E∞/E0) without this factor.
+"""
+
+_DEFAULT_RATIO_FOR_THETA = 0.5
+_MAX_RATIO = 0.999
 
 
 def _finite(name: str, value: float) -> float:
@@ -109,10 +159,67 @@ class Theta:
         return math.sqrt(-self.lam / self.epsilon)
 
 
-def face_stiffness(theta: Theta, thickness_mm: float) -> float:
-    """Static face stiffness per unit area ``β ε α coth(α δ)`` (model.md §1), N/mm³."""
+def face_stiffness(theta: Theta, thickness_mm: float, contact_layer_mm: float = 0.0) -> float:
+    """Static face stiffness per unit area under a uniform load, N/mm³ (docs/model.md §1).
+
+    The bulk's ``β ε α coth(α δ)`` beside the contact layer's relaxed ``k h``.
+    """
     alpha = theta.decay_rate
-    return theta.beta * theta.epsilon * alpha / math.tanh(alpha * thickness_mm)
+    bulk = theta.beta * theta.epsilon * alpha / math.tanh(alpha * thickness_mm)
+    return bulk - theta.beta * theta.lam * contact_layer_mm
+
+
+def hertz_contact_radius(force_n: float, indentation_modulus: float, radius_mm: float) -> float:
+    """Hertz contact radius ``a = (3 F R / 4 E*)^(1/3)`` of a sphere on a half-space, mm."""
+    return (3.0 * force_n * radius_mm / (4.0 * indentation_modulus)) ** (1.0 / 3.0)
+
+
+CONTACT_STIFFNESS_FACTOR = 0.54
+"""``c`` in the contact's force per displaced volume ``K = c E*/a`` (N/mm³).
+
+Hertz gives ``16/(9π) ≈ 0.57`` over the relaxed contact's volume ``(3/4) π R d²`` and
+``4/(3π) ≈ 0.42`` over the sphere's geometric overlap ``π R d²``, where the layer starts
+(the free face has not sunk in yet). The layer's instantaneous share is set against a
+volume between the two; 0.54 is the value that puts the fitted E∞/E0 of the library's
+soft samples within 9 % of their stated ones (tests/test_plant_viscoelasticity.py).
+"""
+
+
+def contact_stiffness(indentation_modulus: float, contact_radius_mm: float) -> float:
+    """The contact's force per displaced volume, ``c E*/a`` (:data:`CONTACT_STIFFNESS_FACTOR`).
+
+    A local layer of stiffness ``K`` (a structure) gives ``K`` instead.
+    """
+    return CONTACT_STIFFNESS_FACTOR * indentation_modulus / contact_radius_mm
+
+
+def _layer_thickness(
+    theta: Theta, ratio: float, contact_stiffness_n_mm3: float, what: str
+) -> float:
+    """Contact layer ``h`` that makes the relaxed/instantaneous ratio ``ratio`` (§1).
+
+    At a contact whose bulk stiffness per displaced volume is ``K``, the layer adds
+    ``β h / γ`` instantly and ``k h`` once relaxed: ``(k h + K)/(β h/γ + K) = ratio``.
+    """
+    layer_ratio = -theta.lam * theta.gamma
+    if not layer_ratio < ratio:
+        raise MaterialError(
+            f"{what}: relaxation needs beta/k > gamma (-lambda*a2/a1 = {layer_ratio:.3g} "
+            f"must be < {ratio:.3g})"
+        )
+    ratio = min(ratio, _MAX_RATIO)
+    instant = contact_stiffness_n_mm3 * (1.0 - ratio) / (ratio - layer_ratio)
+    return instant * theta.gamma / theta.beta
+
+
+def default_contact_layer(theta: Theta) -> float:
+    """Contact layer of a material given by θ alone, mm.
+
+    Chosen so that a Hertz-like contact of :data:`REFERENCE_CONTACT_RADIUS_MM` relaxes to
+    half its instantaneous force (the bulk's modulus is ``E* = 2 β ε``).
+    """
+    k_ref = contact_stiffness(2.0 * theta.beta * theta.epsilon, REFERENCE_CONTACT_RADIUS_MM)
+    return _layer_thickness(theta, _DEFAULT_RATIO_FOR_THETA, k_ref, "theta")
 
 
 def loss_factor_to_relaxation_time(loss_factor: float, frequency_hz: float) -> float:
@@ -151,8 +258,11 @@ class Mechanics:
     face_stiffness_n_mm3 : float or None
         Effective static face stiffness per unit area, N/mm³ (instead of E and ν).
     decay_length_mm : float or None
-        Length over which the deformation dies out with depth and sideways; default
-        ``REFERENCE_CONTACT_RADIUS_MM · (1 + 2ν)``; required with a face stiffness.
+        Lateral length over which a structure's give spreads; required with a face
+        stiffness (it sets the structure's equivalent thickness, ``ℓ tanh(δ/ℓ)``).
+    reference_contact_radius_mm : float or None
+        Contact radius at which the mapping puts E∞/E0 exactly; default: the contact of
+        the 13 mm fingertip at the material's target force.
     """
 
     relaxation_time_s: float
@@ -162,6 +272,7 @@ class Mechanics:
     poisson: float | None = None
     face_stiffness_n_mm3: float | None = None
     decay_length_mm: float | None = None
+    reference_contact_radius_mm: float | None = None
 
     def __post_init__(self) -> None:
         tau = _finite("relaxation time (s)", self.relaxation_time_s)
@@ -177,6 +288,10 @@ class Mechanics:
             ell = _finite("decay length (mm)", self.decay_length_mm)
             if ell <= 0:
                 raise MaterialError(f"decay length must be > 0 mm, got {ell:g}")
+        if self.reference_contact_radius_mm is not None:
+            a_ref = _finite("reference contact radius (mm)", self.reference_contact_radius_mm)
+            if a_ref <= 0:
+                raise MaterialError(f"reference contact radius must be > 0 mm, got {a_ref:g}")
         continuum = self.youngs_modulus_mpa is not None or self.poisson is not None
         structural = self.face_stiffness_n_mm3 is not None
         if continuum == structural:
@@ -205,37 +320,103 @@ class Mechanics:
 
     @property
     def decay_length(self) -> float:
-        """Decay length ℓ = 1/α, mm."""
+        """Decay length ℓ of the traction reading, mm (default ``4 mm · (1 + 2ν)``)."""
         if self.decay_length_mm is not None:
             return float(self.decay_length_mm)
         return REFERENCE_CONTACT_RADIUS_MM * (1 + 2 * float(self.poisson))
 
     @property
+    def structural(self) -> bool:
+        """True for a structure given by its face stiffness rather than a modulus."""
+        return self.face_stiffness_n_mm3 is not None
+
+    @property
     def indentation_modulus(self) -> float:
-        """E* = E/(1 − ν²), MPa; for a structure, the modulus that gives its face stiffness."""
+        """E* = E/(1 − ν²), MPa; for a structure, ``2 K ℓ tanh(δ/ℓ)`` (its bulk's E*)."""
         if self.face_stiffness_n_mm3 is not None:
-            ell = self.decay_length
-            return self.face_stiffness_n_mm3 * ell * math.tanh(self.thickness_mm / ell)
+            ell = float(self.decay_length_mm)  # type: ignore[arg-type]
+            return 2.0 * self.face_stiffness_n_mm3 * ell * math.tanh(self.thickness_mm / ell)
         return float(self.youngs_modulus_mpa) / (1 - float(self.poisson) ** 2)
 
+    def reference_contact(self, force_n: float) -> tuple[float, float]:
+        """Reference contact radius (mm) and its stiffness per displaced volume (N/mm³).
 
-def theta_from_mechanics(m: Mechanics) -> Theta:
-    """Map lab measurements to θ (``docs/model.md``, "From E, ν, τ to θ").
+        A continuum sample: the Hertz contact of the 13 mm fingertip at ``force_n``.
+        A structure responds locally: the layer of stiffness K under the sphere,
+        ``F = K π R d²``, contact radius ``√(2 R d)``.
+        """
+        r_tip = FINGERTIP_RADIUS_MM
+        if self.face_stiffness_n_mm3 is not None:
+            k = float(self.face_stiffness_n_mm3)
+            depth = math.sqrt(force_n / (k * math.pi * r_tip))
+            a = self.reference_contact_radius_mm or math.sqrt(2 * r_tip * depth)
+            return a, k
+        estar = self.indentation_modulus
+        a = self.reference_contact_radius_mm or hertz_contact_radius(force_n, estar, r_tip)
+        return a, contact_stiffness(estar, a)
 
-    * ``γ = τ`` (the relaxation time) and the creep time ``τ_c = τ / (E∞/E0)``;
-      ``λ = −1/τ_c`` (``k/β`` is the Kelvin–Voigt retardation rate of eq. general1D);
-    * ``α = 1/ℓ``, so ``ε = −λ ℓ²``;
-    * the static face stiffness ``β ε α coth(αδ)`` equals ``E* α coth(αδ)``, the
-      stiffness of a layer of indentation modulus E* whose deformation decays over ℓ
-      (``E*/δ`` for a thin layer, ``E*/ℓ`` for a thick one), so ``a1 = ε / E*``;
-    * ``a2 = γ a1``.
-    """
-    creep_time = m.relaxation_time_s / m.relaxed_ratio
-    lam = -1.0 / creep_time
+
+def _traction_theta(m: Mechanics) -> Theta:
+    """The superseded traction reading's mapping (docs/model.md §8): ``γ = τ``,
+    ``λ = −(E∞/E0)/τ``, ``ε = −λ ℓ²``, ``a1 = ε / E*`` with the face stiffness
+    ``β ε α coth(αδ) = E* α coth(αδ)``."""
+    lam = -m.relaxed_ratio / m.relaxation_time_s
     ell = m.decay_length
     epsilon = -lam * ell**2
-    a1 = epsilon / m.indentation_modulus
+    if m.face_stiffness_n_mm3 is not None:
+        estar = m.face_stiffness_n_mm3 * ell * math.tanh(m.thickness_mm / ell)
+    else:
+        estar = m.indentation_modulus
+    a1 = epsilon / estar
     return Theta(epsilon=epsilon, a1=a1, a2=m.relaxation_time_s * a1, lam=lam)
+
+
+def theta_from_mechanics(
+    m: Mechanics, reference_force_n: float, reading: str = DEFAULT_READING
+) -> tuple[Theta, float | None]:
+    """Map lab measurements to θ and the contact layer ``h`` (``docs/model.md`` §5).
+
+    * the bulk is the static, elastic path: the scalar half-space with ``β ε = E*/2``
+      has the surface compliance ``1/(π E* r)`` of linear elasticity (Boussinesq), so
+      Hertz and the flat punch follow; a structure's bulk has the ``E*`` that gives its
+      face stiffness;
+    * ``γ = τ / FREE_FACE_LAG``: the layer relaxes with the material's relaxation time,
+      less the lag its free face adds (:data:`FREE_FACE_LAG`, measured);
+    * ``ε = κ a²/γ`` (:data:`BULK_SPEEDUP`): the bulk settles within ``γ/κ`` over the
+      reference contact radius ``a``, so it does not add a relaxation of its own;
+    * ``λ = −LAYER_RELAXED_SHARE · (E∞/E0) / γ``: the layer's own relaxed stiffness
+      ``k h`` stays a small local part of the static stiffness;
+    * ``h`` from ``(k h + K)/(β h/γ + K) = E∞/E0`` at the reference contact, where ``K``
+      is the bulk's force per displaced volume there.
+
+    Parameters
+    ----------
+    m : Mechanics
+        The sample's measurements.
+    reference_force_n : float
+        Force whose contact sets the reference radius (the material's target force).
+
+    reading : {"traction", "contact-layer"}
+        The reading to map for (:data:`READINGS`).
+
+    Returns
+    -------
+    (Theta, float or None)
+        θ and the contact layer thickness ``h``, mm (None under the traction reading).
+    """
+    if reading not in READINGS:
+        raise MaterialError(f"unknown reading {reading!r}: use one of {', '.join(READINGS)}")
+    if reading == "traction":
+        return _traction_theta(m), None
+    gamma = m.relaxation_time_s / FREE_FACE_LAG
+    a_ref, k_ref = m.reference_contact(reference_force_n)
+    shear = 0.5 * m.indentation_modulus
+    epsilon = BULK_SPEEDUP * a_ref**2 / gamma
+    a1 = epsilon / shear
+    ratio = min(m.relaxed_ratio, _MAX_RATIO)
+    lam = -LAYER_RELAXED_SHARE * ratio / gamma
+    theta = Theta(epsilon=epsilon, a1=a1, a2=gamma * a1, lam=lam)
+    return theta, _layer_thickness(theta, ratio, k_ref, "mechanics")
 
 
 @dataclass(frozen=True)
@@ -325,12 +506,23 @@ class Material:
     sample: Sample
     limits: Limits
     aliases: tuple[str, ...] = ()
+    contact_layer_mm: float | None = None
     mechanics: Mechanics | None = None
     notes: str = ""
     source: str = "library"
     extra: dict[str, object] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        layer = self.contact_layer_mm
+        if layer is not None and not (math.isfinite(layer) and layer > 0):
+            raise MaterialError(f"contact_layer_mm must be > 0 mm, got {layer!r}")
+
+    @property
+    def reading(self) -> str:
+        """The reading the material's θ is for (:data:`READINGS`)."""
+        return "traction" if self.contact_layer_mm is None else "contact-layer"
+
     @property
     def face_stiffness(self) -> float:
-        """Static face stiffness per unit area, N/mm³."""
-        return face_stiffness(self.theta, self.sample.thickness_mm)
+        """Static face stiffness per unit area under a uniform load, N/mm³."""
+        return face_stiffness(self.theta, self.sample.thickness_mm, self.contact_layer_mm or 0.0)

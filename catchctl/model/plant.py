@@ -1,25 +1,39 @@
 """The built-in 3-D viscoelastic plant: implicit time stepping of paper eq. 3dpde.
 
-``φ_t = ε Δφ + a1 f + a2 f_t + λ φ`` on the grid of :mod:`catchctl.model.grid`, with the
-contact force a surface traction ``t`` on the contact face (``f = 2 t / hx`` in the face
-half cell, model.md §1). Two ways to drive it:
+``φ_t = ε Δφ + a1 f + a2 f_t + λ φ`` on the grid of :mod:`catchctl.model.grid`. How the
+contact force enters is the reading of ``docs/model.md`` §1, the *contact layer*: the
+force ``t`` on a face node is shared by two paths that see the same face compression,
 
-* :meth:`ViscoelasticPlant.step_traction` — *force in*: a prescribed traction field.
+* the **bulk** below the face takes ``t_B`` as a surface traction (a flux into the PDE,
+  ``β ε ∂φ/∂x = t_B``; ``f = 0`` inside the bulk), an elastic path;
+* the **contact layer**, a thickness ``h`` under the face that carries its share ``t_L``
+  as the PDE's load density ``f = t_L / h`` and is otherwise the paper's lumped model
+  (eq. general1D): ``t_L + γ ṫ_L = β h (φ_t − λ φ)``, the viscous path.
+
+``t = t_B + t_L``. Under a held depth the layer relaxes with ``γ`` onto the bulk's elastic
+force; under a held force the face creeps. With ``contact_layer_mm=None`` the plant is the
+superseded face-traction reading (all of ``t`` enters the face half cell as ``f = 2t/hx``,
+with the Maxwell term), kept only for the identification code that still assumes it.
+
+Two ways to drive it:
+
+* :meth:`ViscoelasticPlant.step_traction` — *force in*: a prescribed face traction.
 * :meth:`ViscoelasticPlant.step_indent` — *position in*: a rigid template at depth ``d``
   imposes ``φ = d − g`` where it touches; the traction is the multiplier of that
   constraint, unilateral (``t ≥ 0``, no adhesion), found by a primal–dual active-set
   iteration on the face Green's matrix every step.
 
-Time stepping is BDF2 (second order, L-stable, so the stiff metals are as stable at the
-1 ms control step as foam) or backward Euler. The ``a2 f_t`` term is differenced with the
-same formula as ``φ_t`` — the scheme integrates ``φ − a2 f`` — so a force rate is never
-taken from noisy data and a force step is integrated exactly. Pure numerics: no I/O, no
-clock; ``t`` counts steps of ``dt``.
+Time stepping is BDF2 (second order, L-stable) or backward Euler. BDF2 is started — after
+a reset, and in position-in again at a corner of the depth program (a ramp that starts or
+stops) — by one Richardson-extrapolated backward-Euler step, so the whole curve stays
+second order.
+Pure numerics: no I/O, no clock; ``t`` counts steps of ``dt``.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -30,23 +44,27 @@ from catchctl.errors import InputError
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale
 from catchctl.model.material import Theta
-from catchctl.model.solvers import SeparableSolver, SparseSolver, SpectralBasis
+from catchctl.model.solvers import SparseSolver, SpectralBasis
 from catchctl.model.templates import Template
 
 __all__ = ["SCHEMES", "ContactResult", "ViscoelasticPlant"]
 
 Scheme = Literal["bdf2", "backward-euler", "static"]
+Coefficients = tuple[float, float, float]
 
-SCHEMES: dict[str, tuple[float, float, float]] = {
+SCHEMES: dict[str, Coefficients] = {
     # (c0, c1, c2): y_t ≈ (c0 y^{n+1} + c1 y^n + c2 y^{n-1}) / dt
     "backward-euler": (1.0, -1.0, 0.0),
     "bdf2": (1.5, -2.0, 0.5),
-    # y_t = 0: every step is the static problem −(εΔ + λ)φ = a1 f (dt only scales time)
+    # y_t = 0: every step is the static problem (dt only scales time)
     "static": (0.0, 0.0, 0.0),
 }
+_BE = SCHEMES["backward-euler"]
+_BE_HALF = (2.0, -2.0, 0.0)  # backward Euler over dt/2, written on the step dt
 
 _CACHE_SIZE = 64
 _MAX_ACTIVE_SET_ITERATIONS = 100
+_CORNER = 0.5  # a change of the input's slope by more than this fraction restarts BDF2
 
 
 @dataclass(frozen=True)
@@ -85,7 +103,7 @@ class _Factorisations:
             self._cache.move_to_end(key)
             return hit
         idx = np.flatnonzero(active)
-        # The face block of (c0 − dt(εΔ+λ))⁻¹ is symmetric positive definite.
+        # The face block of the step operator's inverse is symmetric positive definite.
         fac = sla.cho_factor(self.green[np.ix_(idx, idx)], check_finite=False)
         inverse = sla.cho_solve(fac, np.eye(idx.size), check_finite=False)
         entry = (idx, inverse, np.ascontiguousarray(self.green[:, idx]))
@@ -98,85 +116,79 @@ class _Factorisations:
 class _SpectralState:
     """State as coefficients in the Laplacian's eigenbasis (rectangles and columns).
 
-    A step is then diagonal: only the face layer is ever transformed, and the full field
-    is rebuilt only when it is read.
+    The step operator ``c0 − dt(εΔ + λ)`` is diagonal there; the contact layer adds a
+    face term ``ρ e_f e_fᵀ`` that is rank one per lateral mode, so it is applied as a
+    Sherman–Morrison correction of the face coefficient. Only the face layer is ever
+    transformed; the full field is rebuilt only when it is read.
     """
 
-    def __init__(self, grid: Grid, theta: Theta, dt: float) -> None:
+    def __init__(self, grid: Grid, theta: Theta, dt: float, robin: Callable[[float], float]):
         self.basis = SpectralBasis(grid)
-        self._theta, self._dt = theta, dt
-        self._inv: dict[float, np.ndarray] = {}
-        self._gain: dict[float, np.ndarray] = {}
+        self._theta, self._dt, self._robin = theta, dt, robin
+        self._ops: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._green: dict[float, _Factorisations] = {}
         self._field_cache: tuple[int, np.ndarray] | None = None
         self.version = 0
 
-    def inv_diag(self, c0: float) -> np.ndarray:
-        inv = self._inv.get(c0)
-        if inv is None:
-            th, dt = self._theta, self._dt
-            inv = 1.0 / (c0 - dt * th.lam - dt * th.epsilon * self.basis.eigenvalues)
-            self._inv[c0] = inv
-        return inv
+    def _operator(self, c0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(inv, w, g, gain)`` of the step with coefficient ``c0``.
+
+        ``inv`` is the inverse diagonal of ``c0 − dt(εΔ + λ)``, ``w = inv · e_f`` the
+        response to a unit face source, ``g`` its face value per lateral mode and
+        ``gain = 1/(1 + ρ g)`` the layer's Sherman–Morrison factor.
+        """
+        op = self._ops.get(c0)
+        if op is None:
+            th, dt, b = self._theta, self._dt, self.basis
+            inv = 1.0 / (c0 - dt * th.lam - dt * th.epsilon * b.eigenvalues)
+            w = inv * b.face_column[:, None, None]
+            g = np.einsum("i,imp->mp", b.face_row, w)
+            gain = 1.0 / (1.0 + self._robin(c0) * g)
+            op = self._ops[c0] = (inv, w, g, gain)
+        return op
 
     def factorisations(self, c0: float) -> _Factorisations:
         fac = self._green.get(c0)
         if fac is None:
-            th, dt = self._theta, self._dt
-            solver = SeparableSolver(
-                self.basis.grid, c0 - dt * th.lam, dt * th.epsilon, basis=self.basis
-            )
-            fac = self._green[c0] = _Factorisations(solver.face_green())
+            _, _, g, gain = self._operator(c0)
+            b = self.basis
+            s2 = np.kron(b.s_y, b.s_z)
+            fac = self._green[c0] = _Factorisations((s2 * (g * gain).ravel()[None, :]) @ s2)
         return fac
 
     def load(self, phi: np.ndarray, phi_prev: np.ndarray) -> None:
         self.a, self.a_prev = self.basis.forward(phi), self.basis.forward(phi_prev)
         self.version += 1
 
-    def free(self, c: tuple[float, float, float], face_rhs: np.ndarray) -> np.ndarray:
-        _, c1, c2 = c
-        out = self.basis.face_source(face_rhs)
-        out -= c1 * self.a
-        if c2:
-            out -= c2 * self.a_prev
-        out *= self.inv_diag(c[0])
-        return out
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.a, self.a_prev
 
-    def _face_gain(self, c0: float) -> np.ndarray:
-        g = self._gain.get(c0)
-        if g is None:
-            b = self.basis
-            g = np.einsum("i,i,imp->mp", b.face_row, b.face_column, self.inv_diag(c0))
-            self._gain[c0] = g
-        return g
+    def restore(self, saved: tuple[np.ndarray, np.ndarray]) -> None:
+        self.a, self.a_prev = saved
+        self.version += 1
 
-    def prepare(
-        self, c: tuple[float, float, float], face_rhs: np.ndarray
-    ) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
-        """The free step's face without building it: ``face(inv·(history + E h))``.
-
-        Returns a token for :meth:`finish` and the free face values ``(ny, nz)``.
-        """
-        _, c1, c2 = c
-        inv = self.inv_diag(c[0])
+    def prepare(self, c: Coefficients, face_rhs: np.ndarray) -> tuple[object, np.ndarray]:
+        """The free step (no contact traction): a token for :meth:`finish` and its face."""
+        c0, c1, c2 = c
+        inv, _, g, gain = self._operator(c0)
+        b = self.basis
         base = self.a * (-c1)
         if c2:
             base -= c2 * self.a_prev
         base *= inv
-        lat = self.basis.lateral
-        free_face = self.basis.face(base) + lat(self._face_gain(c[0]) * lat(face_rhs))
-        return (base, face_rhs), free_face
+        src = b.lateral(face_rhs)
+        face_modes = (b.face_row @ base.reshape(base.shape[0], -1)).reshape(src.shape)
+        # with the layer's face term the face value is (face(base) + g·src) / (1 + ρ g)
+        return (base, src, face_modes), b.lateral((face_modes + g * src) * gain)
 
-    def finish(
-        self, token: tuple[np.ndarray, np.ndarray], c0: float, extra: np.ndarray | None
-    ) -> np.ndarray:
-        """The step's state once the contact traction is known (one full-size update)."""
-        base, face_rhs = token
-        source = face_rhs if extra is None else face_rhs + extra
-        out = self.basis.face_source(source)
-        out *= self.inv_diag(c0)
-        out += base
-        return out
+    def finish(self, token: object, c0: float, extra: np.ndarray | None) -> np.ndarray:
+        """The step's state once the contact traction's face source ``extra`` is known."""
+        base, src, face_modes = token  # type: ignore[misc]
+        _, w, g, gain = self._operator(c0)
+        total = src if extra is None else src + self.basis.lateral(extra)
+        face_new = (face_modes + g * total) * gain
+        # the layer's face term acts on the new face value: base + w·(source − ρ·face)
+        return base + w * (total - self._robin(c0) * face_new)[None, :, :]
 
     def commit(self, state: np.ndarray) -> None:
         self.a_prev, self.a = self.a, state
@@ -194,8 +206,8 @@ class _SpectralState:
 class _FieldState:
     """State as the field itself, stepped with a prefactored sparse LU (any masked grid)."""
 
-    def __init__(self, grid: Grid, theta: Theta, dt: float) -> None:
-        self._grid, self._theta, self._dt = grid, theta, dt
+    def __init__(self, grid: Grid, theta: Theta, dt: float, robin: Callable[[float], float]):
+        self._grid, self._theta, self._dt, self._robin = grid, theta, dt, robin
         self._solvers: dict[float, SparseSolver] = {}
         self._green: dict[float, _Factorisations] = {}
         self.version = 0
@@ -204,7 +216,9 @@ class _FieldState:
         sol = self._solvers.get(c0)
         if sol is None:
             th, dt = self._theta, self._dt
-            sol = self._solvers[c0] = SparseSolver(self._grid, c0 - dt * th.lam, dt * th.epsilon)
+            sol = self._solvers[c0] = SparseSolver(
+                self._grid, c0 - dt * th.lam, dt * th.epsilon, face_shift=self._robin(c0)
+            )
         return sol
 
     def factorisations(self, c0: float) -> _Factorisations:
@@ -217,25 +231,26 @@ class _FieldState:
         self.phi, self.phi_prev = phi.copy(), phi_prev.copy()
         self.version += 1
 
-    def free(self, c: tuple[float, float, float], face_rhs: np.ndarray) -> np.ndarray:
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.phi, self.phi_prev
+
+    def restore(self, saved: tuple[np.ndarray, np.ndarray]) -> None:
+        self.phi, self.phi_prev = saved
+        self.version += 1
+
+    def prepare(self, c: Coefficients, face_rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, c1, c2 = c
         rhs = -c1 * self.phi - c2 * self.phi_prev
         rhs[-1] += face_rhs
-        return self._solver(c[0]).solve(rhs)
-
-    def add_face_source(self, state: np.ndarray, c0: float, values: np.ndarray) -> np.ndarray:
-        rhs = np.zeros(self._grid.shape)
-        rhs[-1] = values
-        return state + self._solver(c0).solve(rhs)
-
-    def prepare(
-        self, c: tuple[float, float, float], face_rhs: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        free = self.free(c, face_rhs)
+        free = self._solver(c[0]).solve(rhs)
         return free, free[-1]
 
     def finish(self, token: np.ndarray, c0: float, extra: np.ndarray | None) -> np.ndarray:
-        return token if extra is None else self.add_face_source(token, c0, extra)
+        if extra is None:
+            return token
+        rhs = np.zeros(self._grid.shape)
+        rhs[-1] = extra
+        return token + self._solver(c0).solve(rhs)
 
     def commit(self, state: np.ndarray) -> None:
         self.phi_prev, self.phi = self.phi, state
@@ -261,33 +276,50 @@ class ViscoelasticPlant:
         Step, s (the control step, 1 ms by default).
     scheme : {"bdf2", "backward-euler", "static"}
         Time discretisation; ``static`` solves the quasi-static problem at every step.
+    contact_layer_mm : float or None
+        Thickness ``h`` of the contact layer (``docs/model.md`` §1), mm; None selects the
+        superseded face-traction reading.
 
     Attributes
     ----------
     phi : ndarray, shape ``grid.shape``
         Compression field, mm.
     traction : ndarray, shape ``(ny, nz)``
-        Contact traction on the face, N/mm².
+        Contact traction on the face (bulk and layer together), N/mm².
+    layer_traction : ndarray, shape ``(ny, nz)``
+        The contact layer's share ``t_L`` of it, N/mm² (zero without a layer).
     t : float
         Simulated time, s.
     """
 
-    def __init__(self, grid: Grid, theta: Theta, dt: float = 1e-3, scheme: Scheme = "bdf2") -> None:
+    def __init__(
+        self,
+        grid: Grid,
+        theta: Theta,
+        dt: float = 1e-3,
+        scheme: Scheme = "bdf2",
+        contact_layer_mm: float | None = None,
+    ) -> None:
         if not np.isfinite(dt) or dt <= 0:
             raise InputError(f"time step must be > 0 s, got {dt!r}")
         if scheme not in SCHEMES:
             raise InputError(f"unknown scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
+        if contact_layer_mm is not None and not (
+            np.isfinite(contact_layer_mm) and contact_layer_mm > 0
+        ):
+            raise InputError(f"contact layer must be > 0 mm, got {contact_layer_mm!r}")
         self.grid = grid
         self.theta = theta
         self.dt = float(dt)
         self.scheme = scheme
+        self.contact_layer_mm = None if contact_layer_mm is None else float(contact_layer_mm)
         self._source = face_source_scale(grid)
         self._mask3 = np.broadcast_to(grid.mask, grid.shape)
         self._state: _SpectralState | _FieldState
         if grid.cross_section in ("rectangle", "column"):
-            self._state = _SpectralState(grid, theta, self.dt)
+            self._state = _SpectralState(grid, theta, self.dt, self._robin)
         else:
-            self._state = _FieldState(grid, theta, self.dt)
+            self._state = _FieldState(grid, theta, self.dt, self._robin)
         self._face_y, self._face_z = grid.face_coordinates()
         self._gap_cache: tuple[object, np.ndarray] | None = None
         self._reach_cache = np.zeros(grid.n_face, dtype=bool)
@@ -300,7 +332,7 @@ class ViscoelasticPlant:
     def reset(self, phi0: np.ndarray | None = None, phi_prev: np.ndarray | None = None) -> None:
         """Start at rest, or from ``phi0`` (with ``phi_prev`` one step earlier, if known).
 
-        Without ``phi_prev`` a non-zero start takes one backward-Euler step before BDF2.
+        Without ``phi_prev`` the first step is a self-starting (extrapolated) one.
         """
         shape = self.grid.shape
         start = np.zeros(shape) if phi0 is None else np.array(phi0, dtype=float)
@@ -308,11 +340,17 @@ class ViscoelasticPlant:
         if start.shape != shape or before.shape != shape:
             raise InputError(f"initial field must have shape {shape}")
         self._state.load(start * self._mask3, before * self._mask3)
-        self.traction = np.zeros(shape[1:])
-        self._traction_prev = self.traction.copy()
+        zeros = np.zeros(shape[1:])
+        self.traction = zeros
+        self._traction_prev = zeros
+        self.layer_traction = zeros
+        self._layer_prev = zeros
+        self._face_now = start[-1] * self.grid.mask
+        self._face_prev = before[-1] * self.grid.mask
         self._active = np.zeros(self.grid.n_face, dtype=bool)
         self._steps = 0
-        self._history = phi0 is None or phi_prev is not None
+        self._history = phi_prev is not None
+        self._inputs: list[float] = []
 
     @property
     def phi(self) -> np.ndarray:
@@ -349,25 +387,120 @@ class ViscoelasticPlant:
         """Area of the face nodes in contact, mm²."""
         return float(self._active.sum() * self.grid.cell_area)
 
+    # -- the face law ------------------------------------------------------------------
+    def _layer_gain(self, c: Coefficients) -> float:
+        """``A_L``: the layer force per unit new face compression, N/mm³ (eq. general1D)."""
+        h = self.contact_layer_mm
+        if h is None:
+            return 0.0
+        th, dt = self.theta, self.dt
+        c0 = c[0]
+        return th.beta * h * (c0 / dt - th.lam) / (1.0 + c0 * th.gamma / dt)
+
+    def _layer_history(self, c: Coefficients) -> np.ndarray:
+        """``B_L``: the part of the new layer force set by the previous steps, N/mm²."""
+        h = self.contact_layer_mm
+        c0, c1, c2 = c
+        if h is None or (c1 == 0 and c2 == 0):
+            return self._zero_face
+        th, dt = self.theta, self.dt
+        out = th.beta * h * (c1 * self._face_now + c2 * self._face_prev)
+        out -= th.gamma * (c1 * self.layer_traction + c2 * self._layer_prev)
+        out /= dt * (1.0 + c0 * th.gamma / dt)
+        return out
+
+    def _kappa(self, c0: float) -> float:
+        """Face source per unit contact traction at the new time (the rhs of a step)."""
+        th = self.theta
+        if self.contact_layer_mm is None:
+            return self._source * (self.dt * th.a1 + c0 * th.a2)
+        return self._source * self.dt * th.a1
+
+    def _robin(self, c0: float) -> float:
+        """Implicit face term of the layer: the bulk's traction is ``t − A_L φ − B_L``."""
+        return self._kappa(c0) * self._layer_gain((c0, 0.0, 0.0)) if self.contact_layer_mm else 0.0
+
+    def _history_face(self, c: Coefficients) -> np.ndarray:
+        if self.contact_layer_mm is None:
+            _, c1, c2 = c
+            a2 = self._source * self.theta.a2
+            return a2 * (c1 * self.traction + c2 * self._traction_prev)
+        return -self._kappa(c[0]) * self._layer_history(c)
+
     # -- stepping --------------------------------------------------------------------
-    def _coefficients(self) -> tuple[float, float, float]:
-        if self.scheme == "bdf2" and not self._history:
-            return SCHEMES["backward-euler"]
-        return SCHEMES[self.scheme]
+    def _plan(self, level: float, corners: bool = True) -> list[Coefficients] | None:
+        """The coefficients of this step, or None for a self-starting (extrapolated) step.
 
-    def _history_face(self, c: tuple[float, float, float]) -> np.ndarray:
-        _, c1, c2 = c
-        return self._source * self.theta.a2 * (c1 * self.traction + c2 * self._traction_prev)
+        A corner is where the input's slope jumps: its second difference is more than
+        half the slope and more than four times the previous second difference (a smooth
+        program's curvature changes slowly, a ramp's end does not).
+        """
+        if self.scheme != "bdf2":
+            return [SCHEMES[self.scheme]]
+        if not self._history:
+            return None
+        x = [*self._inputs, level]
+        if corners and len(x) >= 3:
+            slope_now, slope_before = x[-1] - x[-2], x[-2] - x[-3]
+            bend = slope_now - slope_before
+            bend_before = slope_before - (x[-3] - x[-4]) if len(x) >= 4 else 0.0
+            if abs(bend) > _CORNER * max(abs(slope_now), abs(slope_before)) and abs(
+                bend
+            ) > 4.0 * abs(bend_before):
+                return None
+        return [SCHEMES["bdf2"]]
 
-    def _traction_gain(self, c0: float) -> float:
-        # rhs term per unit traction at t_{n+1}: f = s t, with a1 f dt + a2 c0 f
-        return self._source * (self.dt * self.theta.a1 + c0 * self.theta.a2)
+    def _remember(self, level: float) -> None:
+        self._inputs = [*self._inputs[-2:], level]
 
-    def _advance(self, state: np.ndarray, traction_next: np.ndarray) -> None:
+    def _advance(self, state: np.ndarray, traction_next: np.ndarray, c: Coefficients) -> None:
         self._state.commit(state)
+        face_next = self._state.face()
+        layer_next = self._zero_face
+        if self.contact_layer_mm is not None:
+            layer_next = self._layer_gain(c) * face_next + self._layer_history(c)
+            layer_next = np.where(self.grid.mask, layer_next, 0.0)
+        self._layer_prev, self.layer_traction = self.layer_traction, layer_next
+        self._face_prev, self._face_now = self._face_now, face_next
         self._traction_prev, self.traction = self.traction, traction_next
         self._steps += 1
+
+    def _extrapolated(
+        self, one_step: Callable[[Coefficients, float], None], midpoint: bool
+    ) -> None:
+        """Richardson-extrapolated backward Euler, ``2·BE(dt/2)∘BE(dt/2) − BE(dt)``.
+
+        Second order and L-stable, so BDF2 starts (after a reset, or again at a corner of
+        the input) without the first-order error a plain backward-Euler start leaves.
+        ``one_step(c, w)`` steps with the input a fraction ``w`` of the way from the last
+        one to the new one: at a corner the half step takes the midpoint (the input is
+        piecewise linear between samples); after a reset the new value (a step input).
+        """
+        saved = self._save()
+        one_step(_BE, 1.0)
+        full = self._save()
+        self._load(saved)
+        one_step(_BE_HALF, 0.5 if midpoint else 1.0)
+        one_step(_BE_HALF, 1.0)
+        half = self._save()
+        a, traction, layer, face, _ = (2 * h - f for h, f in zip(half, full, strict=True))
+        a_then, traction_then, layer_then, face_then, steps = saved
+        self._state.restore((a, a_then))
+        self.traction, self._traction_prev = traction, traction_then
+        if self._indenting:
+            self.traction = np.maximum(traction, 0.0)
+        self.layer_traction, self._layer_prev = layer, layer_then
+        self._face_now, self._face_prev = face, face_then
+        self._steps = steps + 1
         self._history = True
+
+    def _save(self) -> tuple:
+        a = self._state.snapshot()[0]
+        return (a, self.traction, self.layer_traction, self._face_now, self._steps)
+
+    def _load(self, saved: tuple) -> None:
+        a, self.traction, self.layer_traction, self._face_now, self._steps = saved
+        self._state.restore((a, self._state.snapshot()[1]))
 
     def step_traction(self, traction: np.ndarray | float) -> None:
         """Advance one step with the face traction ``traction`` at the new time (force in).
@@ -377,12 +510,27 @@ class ViscoelasticPlant:
         traction : ndarray of shape (ny, nz), or float
             Traction at ``t + dt``, N/mm² (positive presses into the sample).
         """
-        c = self._coefficients()
         q = np.broadcast_to(np.asarray(traction, dtype=float), self.traction.shape)
         q = np.where(self.grid.mask, q, 0.0)
-        face_rhs = self._history_face(c) + self._traction_gain(c[0]) * q
-        self._active = q[self.grid.mask] > 0
-        self._advance(self._state.free(c, face_rhs), q)
+        q_last = self.traction
+        self._indenting = False
+
+        def one_step(c: Coefficients, w: float) -> None:
+            q_now = q if w == 1.0 else q_last + w * (q - q_last)
+            token, _ = self._state.prepare(c, self._history_face(c) + self._kappa(c[0]) * q_now)
+            self._active = q_now[self.grid.mask] > 0
+            self._advance(self._state.finish(token, c[0], None), q_now, c)
+
+        # a force program restarts only after a reset: the identification's excitation
+        # programs are smooth, and a restart on every bend of a fast multisine would
+        # trade BDF2's error for the extrapolated step's on most steps
+        plan = self._plan(float(q.sum()), corners=False)
+        if plan is None:
+            self._extrapolated(one_step, midpoint=self._history)
+        else:
+            one_step(plan[0], 1.0)
+            self._history = True
+        self._remember(float(q.sum()))
 
     def step_indent(
         self, depth_mm: float, template: Template, centre_yz: tuple[float, float] = (0.0, 0.0)
@@ -398,12 +546,31 @@ class ViscoelasticPlant:
         centre_yz : tuple of float
             Lateral position of the template's lowest point, mm.
         """
+        gap = self._gap(template, centre_yz)
+        depth_last = self._inputs[-1] if self._inputs else float(depth_mm)
+        self._indenting = True
+        iterations = [0]
+
+        def one_step(c: Coefficients, w: float) -> None:
+            depth = float(depth_mm) if w == 1.0 else depth_last + w * (depth_mm - depth_last)
+            iterations[0] += self._contact_step(c, depth - gap, depth)
+
+        plan = self._plan(float(depth_mm))
+        if plan is None:
+            self._extrapolated(one_step, midpoint=self._history)
+            self._active = self.traction[self.grid.mask] > 0
+        else:
+            one_step(plan[0], 1.0)
+            self._history = True
+        self._remember(float(depth_mm))
+        return ContactResult(self._active, iterations[0])
+
+    def _contact_step(self, c: Coefficients, target: np.ndarray, depth_mm: float) -> int:
+        """One step of the unilateral contact problem; returns the active-set iterations."""
         grid = self.grid
-        c = self._coefficients()
-        kappa = self._traction_gain(c[0])
+        kappa = self._kappa(c[0])
         token, free_face_2d = self._state.prepare(c, self._history_face(c))
         free_face = free_face_2d.ravel() if self._full_mask else free_face_2d[grid.mask]
-        target = depth_mm - self._gap(template, centre_yz)
         # target is −inf where the tip cannot reach, so "face < limit" is False there
         limit = target - 1e-12 * max(1.0, abs(depth_mm))
         active = (free_face < limit) | (self._active & self._reach_cache)
@@ -437,8 +604,8 @@ class ViscoelasticPlant:
                     q_field[grid.mask] = q
         state = self._state.finish(token, c[0], None if q_field is None else kappa * q_field)
         self._active = active
-        self._advance(state, self._zero_face if q_field is None else q_field)
-        return ContactResult(active, iterations)
+        self._advance(state, self._zero_face if q_field is None else q_field, c)
+        return iterations
 
     def _gap(self, template: Template, centre_yz: tuple[float, float]) -> np.ndarray:
         key = (template, centre_yz)

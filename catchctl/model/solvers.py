@@ -128,12 +128,19 @@ class SeparableSolver:
 
 
 class SparseSolver:
-    """Prefactored sparse LU of ``α I − β Δ`` on any masked grid."""
+    """Prefactored sparse LU of ``α I − β Δ + ρ E`` on any masked grid.
 
-    def __init__(self, grid: Grid, alpha: float, beta: float) -> None:
+    ``E`` is the diagonal of the contact-face nodes: ``ρ`` carries the contact layer's
+    implicit (Robin) term of the plant's face condition (model.md §1; 0 without a layer).
+    """
+
+    def __init__(self, grid: Grid, alpha: float, beta: float, face_shift: float = 0.0) -> None:
         self.grid = grid
         lap = laplacian(grid)
-        m = alpha * sp.identity(lap.shape[0], format="csc") - beta * lap.tocsc()
+        n = lap.shape[0]
+        diag = np.full(n, alpha)
+        diag[n - grid.n_face :] += face_shift
+        m = sp.diags(diag, format="csc") - beta * lap.tocsc()
         self._lu = spla.splu(m.tocsc())
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:

@@ -291,6 +291,7 @@ def run_press(cfg: PressConfig) -> PressResult:
         template,
         gains,
         PressTargets(profile, target, material.limits.max_depth_mm),
+        contact_layer_mm=material.contact_layer_mm,
     )
     if not controller.reachable and target <= material.limits.max_force_n:
         warnings.append(

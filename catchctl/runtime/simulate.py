@@ -14,7 +14,7 @@ from catchctl.devices.protocol import DepthCommand, ForceCommand
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
 from catchctl.materials import resolve_material
-from catchctl.model.material import Material
+from catchctl.model.material import DEFAULT_READING, Material
 from catchctl.model.templates import parse_template
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
 from catchctl.units import UNITS
@@ -74,6 +74,7 @@ def simulate(
     noise_n: float = 0.0,
     material_files: Iterable[str | Path] = (),
     progress: bool = False,
+    reading: str = DEFAULT_READING,
 ) -> SimulationResult:
     """Run the open-loop press and return its frames.
 
@@ -83,7 +84,7 @@ def simulate(
         Neither or both of ``indent_mm`` and ``force_n``, a level beyond the material's
         safe range, or a non-positive duration.
     """
-    mat = resolve_material(material, material_files)
+    mat = resolve_material(material, material_files, reading)
     if (indent_mm is None) == (force_n is None):
         raise InputError("give exactly one of --indent-mm or --force-n")
     if not math.isfinite(ramp_s) or ramp_s < 0:

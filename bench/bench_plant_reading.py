@@ -1,0 +1,139 @@
+"""Plant step time of the contact-layer reading against the superseded traction reading.
+
+Issue 10 allows the new reading's step to be at most 20 % slower than the old one's. Both
+are timed here in one process, interleaved, on the default nano-foam grid (BDF2, 1 ms):
+
+* ``indent-hold``: the 13 mm sphere held at 1 mm (one active set);
+* ``indent-ramp``: the sphere ramping 0 → 1.5 → 0 mm at 10 mm/s (the set changes; BDF2
+  restarts at the ramp's corners);
+* ``force``: a 4 mm pressure patch holding 5 N.
+
+``--baseline-src DIR`` times a second copy of catchctl (e.g. a ``git worktree`` of the
+commit before the change) as a third column, so "today's step" is the old code itself::
+
+    git worktree add /tmp/catchctl-before <commit>
+    python bench/bench_plant_reading.py --baseline-src /tmp/catchctl-before
+
+Medians over ``--steps`` steps per mode (the machine is shared: quote medians); numerical
+libraries limited to one thread, as in ``bench_plant.py``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_name] = "1"
+
+import argparse  # noqa: E402
+import datetime as _dt  # noqa: E402
+import gc  # noqa: E402
+import importlib  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def _modes(cc: dict[str, object], reading: str) -> dict[str, Callable[[], Callable[[int], None]]]:
+    """Factories of per-step callables for one catchctl copy and reading."""
+    load_catalogue = cc["load_catalogue"]
+    plant_cls, sphere, patch_fn = cc["ViscoelasticPlant"], cc["SphereTip"], cc["force_patch"]
+    try:
+        foam = load_catalogue(reading=reading).get("nano-foam")  # type: ignore[operator]
+        layer = foam.contact_layer_mm
+    except TypeError:  # a copy from before the reading existed
+        foam, layer = load_catalogue().get("nano-foam"), None  # type: ignore[operator]
+    grid = foam.sample.grid()
+    tip = sphere(13.0, footprint_mm=13.0)  # type: ignore[operator]
+
+    def plant():
+        if layer is None:
+            return plant_cls(grid, foam.theta, 1e-3, "bdf2")  # type: ignore[operator]
+        return plant_cls(grid, foam.theta, 1e-3, "bdf2", contact_layer_mm=layer)  # type: ignore[operator]
+
+    def hold():
+        p = plant()
+        return lambda k: p.step_indent(1.0, tip)
+
+    def ramp():
+        p = plant()
+        return lambda k: p.step_indent(1.5 - abs(1.5 - 0.01 * (k % 300)), tip)
+
+    def force():
+        p = plant()
+        y, z = grid.face_coordinates()
+        q = 5.0 * patch_fn(y, z, 4.0, grid.cell_area)  # type: ignore[operator]
+        return lambda k: p.step_traction(q)
+
+    return {"indent-hold": hold, "indent-ramp": ramp, "force": force}
+
+
+def _import_copy(src: str | None) -> dict[str, object]:
+    if src is not None:
+        for name in [m for m in sys.modules if m == "catchctl" or m.startswith("catchctl.")]:
+            del sys.modules[name]
+        sys.path.insert(0, src)
+    mods = {
+        "load_catalogue": importlib.import_module("catchctl.materials").load_catalogue,
+        "ViscoelasticPlant": importlib.import_module("catchctl.model.plant").ViscoelasticPlant,
+        "SphereTip": importlib.import_module("catchctl.model.templates").SphereTip,
+        "force_patch": importlib.import_module("catchctl.devices.simulator").force_patch,
+    }
+    if src is not None:
+        sys.path.remove(src)
+        for name in [m for m in sys.modules if m == "catchctl" or m.startswith("catchctl.")]:
+            del sys.modules[name]
+    return mods
+
+
+def _time(step: Callable[[int], None], steps: int, warm: int = 200) -> float:
+    for k in range(warm):
+        step(k)
+    samples = np.empty(steps)
+    gc.disable()
+    try:
+        for k in range(steps):
+            t0 = time.perf_counter()
+            step(warm + k)
+            samples[k] = time.perf_counter() - t0
+    finally:
+        gc.enable()
+    return float(np.median(samples))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=3000, help="timed steps per mode and round")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median of them)")
+    ap.add_argument("--baseline-src", default=None, help="another catchctl copy to time too")
+    args = ap.parse_args(argv)
+    columns: dict[str, dict[str, Callable[[], Callable[[int], None]]]] = {}
+    if args.baseline_src:
+        columns["before (baseline copy)"] = _modes(_import_copy(args.baseline_src), "traction")
+    here = _import_copy(None)
+    columns["traction (superseded)"] = _modes(here, "traction")
+    columns["contact-layer"] = _modes(here, "contact-layer")
+    results: dict[str, dict[str, list[float]]] = {c: {} for c in columns}
+    for _ in range(args.rounds):
+        for mode in ("indent-hold", "indent-ramp", "force"):
+            for col, modes in columns.items():
+                results[col].setdefault(mode, []).append(_time(modes[mode](), args.steps))
+    print(
+        f"# plant step, median µs ({_dt.date.today()}, {platform.node() and 'this machine'}: "
+        f"{os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__})"
+    )
+    first = next(iter(columns))
+    print("| mode | " + " | ".join(columns) + f" | contact-layer / {first} |")
+    print("|---|" + "---|" * (len(columns) + 1))
+    for mode in ("indent-hold", "indent-ramp", "force"):
+        med = {c: 1e6 * float(np.median(results[c][mode])) for c in columns}
+        cells = " | ".join(f"{med[c]:.0f}" for c in columns)
+        print(f"| {mode} | {cells} | {med['contact-layer'] / med[first]:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
