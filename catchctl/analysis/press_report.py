@@ -19,10 +19,16 @@ class PressTrace:
 
     Attributes
     ----------
-    frame_t, force_n, ee_depth_mm, contact_area_mm2, max_deformation_mm : ndarray
+    frame_t, force_n, ee_depth_mm, max_deformation_mm : ndarray
         Per sensor frame.
-    reference_area_mm2 : ndarray
-        Per sensor frame: area of the taxels the reference activates.
+    hull_area_mm2, subtaxel_area_mm2 : ndarray
+        Per sensor frame: the measured contact area by the paper's definition (convex
+        hull of the activated taxels) and the sub-taxel estimate, mm².
+    reference_area_mm2, reference_subtaxel_area_mm2 : ndarray
+        Per sensor frame: the reference's contact area on the grid and its sub-taxel
+        estimate on the taxels, mm².
+    true_force_n, true_area_mm2 : ndarray or None
+        The plant's resultant (N) and contact area (mm²) per frame (simulation only).
     taxel_force_n : ndarray, shape (frames, taxels)
         Taxel forces per frame.
     taxel_yz_mm : ndarray, shape (taxels, 2)
@@ -34,7 +40,10 @@ class PressTrace:
     frame_t: np.ndarray
     force_n: np.ndarray
     ee_depth_mm: np.ndarray
-    contact_area_mm2: np.ndarray
+    hull_area_mm2: np.ndarray
+    subtaxel_area_mm2: np.ndarray
+    true_force_n: np.ndarray | None
+    true_area_mm2: np.ndarray | None
     max_deformation_mm: np.ndarray
     taxel_force_n: np.ndarray
     taxel_yz_mm: np.ndarray
@@ -42,6 +51,7 @@ class PressTrace:
     target_force_n: np.ndarray
     reference_depth_mm: np.ndarray
     reference_area_mm2: np.ndarray
+    reference_subtaxel_area_mm2: np.ndarray
     command_depth_mm: np.ndarray
 
 
@@ -73,13 +83,18 @@ def render_press_report(
         label="target ±5 %",
     )
     ax.plot(ct, trace.target_force_n, color="tab:green", lw=1, label="target")
-    ax.plot(ft, trace.force_n, color="tab:blue", lw=1, label="measured")
+    ax.plot(ft, trace.force_n, color="tab:blue", lw=1, label="measured (fingertip)")
+    if trace.true_force_n is not None:
+        ax.plot(ft, trace.true_force_n, color="k", lw=0.8, ls="--", label="ground truth (plant)")
     ax.set(xlabel="t (s)", ylabel="resultant force (N)", title="force tracking")
     ax.legend(fontsize=8)
 
     ax = fig.add_subplot(grid[0, 1])
-    ax.plot(ft, trace.reference_area_mm2, color="tab:green", lw=1, label="reference")
-    ax.plot(ft, trace.contact_area_mm2, color="tab:orange", lw=1, label="activated taxels")
+    ax.plot(ft, trace.reference_area_mm2, color="tab:green", lw=1, label="reference (grid)")
+    ax.plot(ft, trace.hull_area_mm2, color="tab:orange", lw=1, label="hull_area (activated taxels)")
+    ax.plot(ft, trace.subtaxel_area_mm2, color="tab:red", lw=1, label="subtaxel_area")
+    if trace.true_area_mm2 is not None:
+        ax.plot(ft, trace.true_area_mm2, color="k", lw=0.8, ls="--", label="true_area (plant)")
     ax.set(xlabel="t (s)", ylabel="contact area (mm²)", title="contact area")
     ax.legend(fontsize=8)
 

@@ -47,6 +47,7 @@ from catchctl.devices.protocol import (
 from catchctl.devices.realman import RealmanArm
 from catchctl.devices.station_config import StationConfig
 from catchctl.errors import CatchctlError, DeviceError, InputError, SafetyStop
+from catchctl.sensing.tare import activation
 
 __all__ = [
     "HARDWARE_SDKS",
@@ -154,6 +155,8 @@ class HardwareStation:
             "ee_depth_source": self.arm.ee_depth_source,
             "arm_state_read_s": self.arm.state_read_s,
             "taxel_displacement": "rigid-tip estimate max(0, ee_depth - height)",
+            "fingertip": "the real fingertip (no preset)",
+            "ground_truth": "none: a rig measures only; FTE and CDE are as measured",
         }
         return StationInfo(
             name=self.config.name,
@@ -269,7 +272,7 @@ class HardwareStation:
             taxel_displacement=np.maximum(
                 0.0, depth - np.asarray(self.layout.heights_mm, dtype=float)
             ),
-            activated=force > self.config.tactile.activation_threshold_n,
+            activated=activation(force, self.config.tactile.activation_threshold_n),
             resultant_force=float(r.resultant_n),
             ee_depth=float(depth),
         )

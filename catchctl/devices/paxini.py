@@ -33,6 +33,7 @@ import numpy as np
 from catchctl.devices.protocol import TaxelLayout
 from catchctl.devices.station_config import BOARD_HIGH_SPEED, BOARD_SERIAL_CONVERTER, TactileConfig
 from catchctl.errors import DeviceError, InputError
+from catchctl.sensing.tare import apply_tare, tare_offsets, taxel_resultant
 
 __all__ = [
     "PaxiniTactile",
@@ -295,8 +296,9 @@ class PaxiniTactile:
             timeout_s = 2.0 * n / self.config.frame_rate_hz + 1.0
         rs = self.wait_readings(n, timeout_s)
         with self._lock:
-            self._zero = np.mean([r.counts for r in rs], axis=0)
-            self._zero_resultant = float(np.mean([r.resultant_counts for r in rs]))
+            # the same tare as the simulator's fingertip (catchctl.sensing.tare)
+            self._zero = tare_offsets([r.counts for r in rs])
+            self._zero_resultant = float(tare_offsets([[r.resultant_counts] for r in rs])[0])
 
     # ---- reader internals -----------------------------------------------------------
 
@@ -307,9 +309,9 @@ class PaxiniTactile:
             res_counts = (
                 float(counts.sum()) if resultant_counts is None else float(resultant_counts)
             )
-            force = (counts - self._zero) * scale
+            force = apply_tare(counts, self._zero) * scale
             if resultant_counts is None:
-                resultant = float(force.sum())
+                resultant = taxel_resultant(force)
             else:
                 resultant = (res_counts - self._zero_resultant) * scale
             reading = TactileReading(

@@ -22,6 +22,7 @@ __all__ = [
     "CHANNEL_TAXELS",
     "DepthCommand",
     "ForceCommand",
+    "GroundTruth",
     "SensorFrame",
     "Station",
     "StationInfo",
@@ -69,6 +70,32 @@ class TaxelLayout:
 
 
 @dataclass(frozen=True)
+class GroundTruth:
+    """What the plant really did at a frame's sampling instant (simulation only).
+
+    Attributes
+    ----------
+    resultant_force : float
+        The plant's resultant contact force ``Σ t · cell_area``, N.
+    contact_area : float
+        The plant's contact area (face nodes in contact × cell area), mm².
+    taxel_force : ndarray, shape (n,)
+        Noise-free taxel forces (traction integrated over each cell), N.
+    taxel_displacement : ndarray, shape (n,)
+        Noise-free face compression at the taxels, mm.
+    face_phi, face_traction : ndarray, shape (ny, nz)
+        The contact face's compression (mm) and traction (N/mm²).
+    """
+
+    resultant_force: float
+    contact_area: float
+    taxel_force: np.ndarray
+    taxel_displacement: np.ndarray
+    face_phi: np.ndarray
+    face_traction: np.ndarray
+
+
+@dataclass(frozen=True)
 class SensorFrame:
     """One timestamped sensor frame.
 
@@ -92,6 +119,8 @@ class SensorFrame:
         Full-field compression on the station grid, mm (``CHANNEL_FIELD`` only).
     field_force : ndarray or None
         Contact traction on the face nodes, N/mm² (``CHANNEL_FIELD`` only).
+    truth : GroundTruth or None
+        The plant's truth at the sampling instant (simulator only; never on a rig).
     """
 
     t: float
@@ -103,6 +132,7 @@ class SensorFrame:
     ee_depth: float
     field_phi: np.ndarray | None = None
     field_force: np.ndarray | None = None
+    truth: GroundTruth | None = None
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,20 @@ time advances only through :meth:`SimulatedStation.wait_until`, which integrates
 at its step ``dt`` with the last command held, producing sensor frames at the sensor's
 rate. The arm is ideal (the fingertip is where it was commanded); speed and depth limits
 belong to the safety layer, as on the real rig.
+
+The fingertip is a :class:`~catchctl.sensing.fingertip.Fingertip` with the parameters of
+a preset (``SimulatorConfig.fingertip``; without one, the config's own noise, quantum
+and threshold): at stage it powers up and tares exactly as the hardware driver does
+(:mod:`catchctl.sensing.tare`), and frames follow the preset's clock: sampled at
+``k / rate`` plus jitter (to the plant step), delivered ``latency`` later, a fraction
+``drop_probability`` lost (their ``seq`` skipped). Every frame carries the plant's truth
+at its sampling instant (:class:`~catchctl.devices.protocol.GroundTruth`). The noise,
+the clock and the baselines draw from three streams spawned from ``seed``.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +30,7 @@ from catchctl.devices.protocol import (
     CHANNEL_TAXELS,
     DepthCommand,
     ForceCommand,
+    GroundTruth,
     SensorFrame,
     StationInfo,
 )
@@ -27,8 +38,11 @@ from catchctl.errors import DeviceError, InputError
 from catchctl.model.material import Material
 from catchctl.model.plant import ViscoelasticPlant
 from catchctl.model.templates import SphereTip, Template
+from catchctl.sensing.fingertip import Fingertip
 from catchctl.sensing.layout import load_m2826_layout
+from catchctl.sensing.presets import FingertipParams
 from catchctl.sensing.sensor_model import SensorModel
+from catchctl.sensing.tare import activation, taxel_resultant
 
 __all__ = ["SimulatedStation", "SimulatorConfig", "force_patch"]
 
@@ -57,7 +71,10 @@ class SimulatorConfig:
     force_patch_radius_mm : float
         Radius of the pressure patch of a force-in command.
     seed : int
-        Seed of the sensor noise.
+        Seed of the sensor noise, the frame clock and the baselines.
+    fingertip : FingertipParams, optional
+        The fingertip preset; when given it replaces ``noise_n``, ``quantum_n``,
+        ``threshold_n``, ``displacement_noise_mm`` and ``frame_rate_hz``.
     """
 
     template: Template = field(default_factory=SphereTip)
@@ -73,6 +90,19 @@ class SimulatorConfig:
     frame_rate_hz: float = 60.0
     force_patch_radius_mm: float = 6.0
     seed: int = 0
+    fingertip: FingertipParams | None = None
+
+    def fingertip_params(self) -> FingertipParams:
+        """The preset, or one built from the config's own sensor fields."""
+        if self.fingertip is not None:
+            return self.fingertip
+        return FingertipParams.legacy(
+            noise_n=self.noise_n,
+            quantum_n=self.quantum_n,
+            threshold_n=self.threshold_n,
+            rate_hz=self.frame_rate_hz,
+            displacement_noise_mm=self.displacement_noise_mm,
+        )
 
 
 def force_patch(y: np.ndarray, z: np.ndarray, radius_mm: float, cell_area: float) -> np.ndarray:
@@ -95,16 +125,18 @@ class SimulatedStation:
         self.grid = material.sample.grid(cfg.lateral_spacing_mm, cfg.depth_cells)
         self.plant = ViscoelasticPlant(self.grid, material.theta, cfg.dt, cfg.scheme)  # type: ignore[arg-type]
         self._layout = load_m2826_layout()
+        self.fingertip_params = tip = cfg.fingertip_params()
+        # The sensor model supplies the noise-free cell integrals; noise, rounding and
+        # activation are the fingertip's.
         self.sensor = SensorModel(
             self._layout,
             self.grid,
-            noise_n=cfg.noise_n,
-            displacement_noise_mm=cfg.displacement_noise_mm,
-            quantum_n=cfg.quantum_n,
-            threshold_n=cfg.threshold_n,
+            quantum_n=0.0,
+            threshold_n=tip.threshold_n,
             field_channel=cfg.field_channel,
-            rate_hz=cfg.frame_rate_hz,
+            rate_hz=tip.rate_hz,
         )
+        self.fingertip = Fingertip(tip, self._layout)
         y, z = self.grid.face_coordinates()
         self._patch = force_patch(y, z, cfg.force_patch_radius_mm, self.grid.cell_area)
         channels = (CHANNEL_TAXELS, CHANNEL_RESULTANT) + (
@@ -125,18 +157,28 @@ class SimulatedStation:
                 "template": cfg.template.describe(),
                 "plant_dt_s": cfg.dt,
                 "plant_scheme": cfg.scheme,
-                "sensor_noise_n": cfg.noise_n,
-                "sensor_quantum_n": cfg.quantum_n,
-                "sensor_threshold_n": cfg.threshold_n,
+                "sensor_noise_n": tip.noise_n,
+                "sensor_quantum_n": tip.quantum_n,
+                "sensor_threshold_n": tip.threshold_n,
                 "sensor_seed": cfg.seed,
+                "fingertip": tip.describe(),
+                "ground_truth": "every frame carries the plant's truth (ground_truth topics)",
             },
         )
         self._staged = False
         self._command: DepthCommand | ForceCommand = DepthCommand(0.0)
         self._frames = FrameLatch()
+        self._pending: deque[tuple[int, SensorFrame]] = deque()
         self._seq = -1
         self._next_frame_step = 0
-        self._rng = np.random.default_rng(cfg.seed)
+        self._last_sample_t = 0.0
+        self._seed_rngs()
+
+    def _seed_rngs(self) -> None:
+        noise, clock, baseline = np.random.SeedSequence(self.config.seed).spawn(3)
+        self._rng = np.random.default_rng(noise)
+        self._clock_rng = np.random.default_rng(clock)
+        self._baseline_rng = np.random.default_rng(baseline)
 
     @property
     def info(self) -> StationInfo:
@@ -146,11 +188,14 @@ class SimulatedStation:
     def stage(self) -> None:
         """Reset the sample to rest and the station time to 0."""
         self.plant.reset()
-        self._rng = np.random.default_rng(self.config.seed)
+        self._seed_rngs()
+        self.fingertip.power_up_and_tare(self._baseline_rng)
         self._command = DepthCommand(0.0)
         self._frames.clear()
+        self._pending.clear()
         self._seq = -1
         self._next_frame_step = 0
+        self._last_sample_t = 0.0
         self._staged = True
         self._emit_frame()
 
@@ -186,24 +231,58 @@ class SimulatedStation:
         return 1.0 / (self.sensor.rate_hz * self.plant.dt)
 
     def _emit_frame(self) -> None:
+        """Sample the fingertip now; deliver (or drop) the frame per the preset's clock."""
+        tip = self.fingertip_params
         self._seq += 1
         cmd = self._command
         ee_depth = (
             cmd.depth_mm if isinstance(cmd, DepthCommand) else float(self.plant.face_phi.max())
         )
-        frame = self.sensor.sample(
-            t=self.plant.t,
+        traction = self.plant.traction
+        face_phi = self.plant.face_phi
+        true_force = self.sensor.taxel_forces(traction)
+        true_disp = self.sensor.taxel_displacements(face_phi)
+        t = self.plant.t
+        force = self.fingertip.read(true_force, t - self._last_sample_t, self._rng)
+        disp = self.fingertip.displacement(true_disp, self._rng)
+        self._last_sample_t = t
+        field_phi = field_force = None
+        if self.config.field_channel:
+            field_phi = np.array(self.plant.phi, dtype=float)
+            field_force = np.array(traction, dtype=float)
+        truth = GroundTruth(
+            resultant_force=self.plant.resultant_force(),
+            contact_area=self.plant.contact_area(),
+            taxel_force=true_force,
+            taxel_displacement=true_disp,
+            face_phi=np.array(face_phi, dtype=float),
+            face_traction=np.array(traction, dtype=float),
+        )
+        frame = SensorFrame(
+            t=float(t),
             seq=self._seq,
-            face_phi=self.plant.face_phi,
-            face_traction=self.plant.traction,
-            ee_depth=ee_depth,
-            field_phi=self.plant.phi if self.config.field_channel else None,
-            rng=self._rng,
+            taxel_force=force,
+            taxel_displacement=disp,
+            activated=activation(force, tip.threshold_n),
+            resultant_force=taxel_resultant(force),
+            ee_depth=float(ee_depth),
+            field_phi=field_phi,
+            field_force=field_force,
+            truth=truth,
         )
-        self._frames.put(frame)
-        self._next_frame_step = max(
-            round((self._seq + 1) * self._frame_period_steps()), self.plant.steps + 1
-        )
+        dropped = tip.drop_probability > 0 and self._clock_rng.random() < tip.drop_probability
+        if not dropped:
+            delay = max(round(tip.latency_s / self.plant.dt), 0)
+            self._pending.append((self.plant.steps + delay, frame))
+            self._deliver()
+        nominal = (self._seq + 1) * self._frame_period_steps()
+        if tip.jitter_s > 0:
+            nominal += self._clock_rng.normal(0.0, tip.jitter_s) / self.plant.dt
+        self._next_frame_step = max(round(nominal), self.plant.steps + 1)
+
+    def _deliver(self) -> None:
+        while self._pending and self._pending[0][0] <= self.plant.steps:
+            self._frames.put(self._pending.popleft()[1])
 
     def wait_until(self, t: float) -> None:
         """Integrate the plant up to station time ``t``, emitting frames when due."""
@@ -214,6 +293,7 @@ class SimulatedStation:
             self._step()
             if self.plant.steps >= self._next_frame_step:
                 self._emit_frame()
+            self._deliver()
 
     def read_frame(self) -> SensorFrame | None:
         """The newest frame not yet read, or None."""

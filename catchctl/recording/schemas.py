@@ -30,6 +30,7 @@ from rosbags.typesys.store import Typestore
 
 __all__ = [
     "FRAME_ID",
+    "GROUND_TRUTH_TOPICS",
     "MESSAGE_ENCODING",
     "METADATA_END",
     "METADATA_RUN",
@@ -51,6 +52,9 @@ __all__ = [
     "TOPIC_SAFETY",
     "TOPIC_TAXELS",
     "TOPIC_THETA",
+    "TOPIC_TRUE_CONTACT",
+    "TOPIC_TRUE_FACE",
+    "TOPIC_TRUE_WRENCH",
     "TOPIC_WRENCH",
     "MessageFactory",
     "field_names",
@@ -93,6 +97,13 @@ TOPIC_ERROR = "/catchctl/error"
 TOPIC_THETA = "/catchctl/theta"
 TOPIC_CONTROLLER = "/catchctl/controller"
 TOPIC_SAFETY = "/catchctl/safety"
+# Ground truth (simulation only), in its own namespace so that no reader mistakes it for
+# a measurement: the plant's resultant, contact area and per-taxel values, and its face.
+TOPIC_TRUE_WRENCH = "/ground_truth/wrench"
+TOPIC_TRUE_CONTACT = "/ground_truth/contact"
+TOPIC_TRUE_FACE = "/ground_truth/face"
+GROUND_TRUTH_TOPICS: tuple[str, ...] = (TOPIC_TRUE_WRENCH, TOPIC_TRUE_CONTACT, TOPIC_TRUE_FACE)
+"""Topics that carry the simulator's truth, not a measurement (``/ground_truth/``)."""
 
 TOPICS: Mapping[str, str] = MappingProxyType(
     {
@@ -107,6 +118,9 @@ TOPICS: Mapping[str, str] = MappingProxyType(
         TOPIC_THETA: "catchctl_msgs/msg/ThetaEstimate",
         TOPIC_CONTROLLER: "catchctl_msgs/msg/ControllerState",
         TOPIC_SAFETY: "catchctl_msgs/msg/SafetyEvent",
+        TOPIC_TRUE_WRENCH: "geometry_msgs/msg/WrenchStamped",
+        TOPIC_TRUE_CONTACT: "catchctl_msgs/msg/ContactTruth",
+        TOPIC_TRUE_FACE: "catchctl_msgs/msg/FieldSnapshot",
     }
 )
 """Topic name → message type of every topic a catchctl log may hold."""
@@ -128,6 +142,7 @@ MSG_TYPES: tuple[str, ...] = (
     "catchctl_msgs/msg/ThetaEstimate",
     "catchctl_msgs/msg/ControllerState",
     "catchctl_msgs/msg/SafetyEvent",
+    "catchctl_msgs/msg/ContactTruth",
 )
 """Every message type shipped in ``msgs/`` (standard dependencies first)."""
 

@@ -248,6 +248,7 @@ class RunRecorder:
         self._PointCloud2 = types["sensor_msgs/msg/PointCloud2"]
         self._FrameInfo = types["catchctl_msgs/msg/FrameInfo"]
         self._FieldSnapshot = types["catchctl_msgs/msg/FieldSnapshot"]
+        self._ContactTruth = types["catchctl_msgs/msg/ContactTruth"]
         point_field = types["sensor_msgs/msg/PointField"]
         self._point_fields = [
             point_field(name, offset, schemas.POINTFIELD_CODES[dtype], 1)
@@ -395,7 +396,44 @@ class RunRecorder:
         self._add(self._channel(schemas.TOPIC_FRAME), ns, info, seq)
         if frame.field_phi is not None:
             self._add(self._channel(schemas.TOPIC_FIELD), ns, self._field(header, frame), seq)
+        if frame.truth is not None:
+            self._write_truth(ns, header, seq, frame)
         self._after_write(frame.t)
+
+    def _write_truth(self, ns: int, header: Any, seq: int, frame: SensorFrame) -> None:
+        """The frame's ground truth on the ``/ground_truth/`` topics (simulation only)."""
+        truth = frame.truth
+        assert truth is not None
+        wrench = self._WrenchStamped(
+            header,
+            self._Wrench(self._Vector3(float(truth.resultant_force), 0.0, 0.0), self._zero),
+        )
+        self._add(self._channel(schemas.TOPIC_TRUE_WRENCH), ns, wrench, seq)
+        contact = self._ContactTruth(
+            header,
+            float(truth.resultant_force),
+            float(truth.contact_area),
+            np.ascontiguousarray(truth.taxel_force, dtype=np.float32),
+            np.ascontiguousarray(truth.taxel_displacement, dtype=np.float32),
+        )
+        self._add(self._channel(schemas.TOPIC_TRUE_CONTACT), ns, contact, seq)
+        phi = np.asarray(truth.face_phi, dtype=np.float32)
+        grid = None if self._station is None else self._station.grid
+        try:  # the face is the grid's last x layer: one node deep
+            spacing = np.array([grid.hx, grid.hy, grid.hz], dtype=float)
+            origin = np.array([grid.x[-1], grid.y[0], grid.z[0]], dtype=float)
+        except (AttributeError, IndexError, TypeError):
+            spacing = origin = np.full(3, np.nan)
+        face = self._FieldSnapshot(
+            header,
+            1,
+            *phi.shape,
+            spacing,
+            origin,
+            np.ascontiguousarray(phi).reshape(-1),
+            np.ascontiguousarray(truth.face_traction, dtype=np.float32).reshape(-1),
+        )
+        self._add(self._channel(schemas.TOPIC_TRUE_FACE), ns, face, seq)
 
     def _field(self, header: Any, frame: SensorFrame) -> Any:
         phi = np.asarray(frame.field_phi, dtype=np.float32)

@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 import catchctl
+from catchctl.analysis.metrics import hull_area
 from catchctl.analysis.press_report import PressTrace, render_press_report
-from catchctl.analysis.run_metrics import sample_metrics
+from catchctl.analysis.run_metrics import TruthArrays, sample_metrics
 from catchctl.control.gains import parse_gains
 from catchctl.control.press_controller import (
     ControlOutput,
@@ -35,7 +36,9 @@ from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
 from catchctl.runtime.files import atomic_write_bytes, atomic_write_text
 from catchctl.runtime.run_loop import ProgressBar, RunOutcome, run_press_loop
-from catchctl.runtime.stations import guarded, make_station, station_limits
+from catchctl.runtime.stations import activation_threshold, guarded, make_station, station_limits
+from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
+from catchctl.sensing.presets import DEFAULT_FINGERTIP, FingertipParams, load_fingertip
 from catchctl.sensing.sensor_model import SensorModel
 from catchctl.units import UNITS
 
@@ -62,7 +65,10 @@ class PressConfig:
     device: str = "sim"
     out: Path = Path("results")
     run_id: str | None = None
-    noise_n: float = 0.005
+    noise_n: float | None = None
+    """Taxel white-noise sd, N; None: the fingertip preset's."""
+    fingertip: str = DEFAULT_FINGERTIP
+    """Fingertip preset name or preset file (simulation)."""
     sample_times_s: tuple[float, ...] = SAMPLE_TIMES_S
     material_files: tuple[Path, ...] = ()
     station_file: Path | None = None
@@ -113,13 +119,15 @@ class _Trace:
     def on_frame(self, frame: SensorFrame) -> None:
         target = self.controller.targets.profile(frame.t)
         ref = self.controller.planner.plan(target)
-        force = self.sensor.taxel_forces(ref.face_traction)
+        force = self.sensor.taxel_forces(ref.face_traction).astype(np.float32)
         active = force > self.sensor.threshold_n
         defo = self.sensor.taxel_displacements(ref.face).astype(np.float32)
-        area = float(self.layout.areas_mm2[active].sum())
+        # the reference's contact area on the grid: the definition of the plant's truth
+        grid = self.sensor.grid
+        area = float(np.count_nonzero(ref.contact & grid.mask) * grid.cell_area)
         # both lists together, so that an interrupt cannot leave them of unequal length
         self.frames.append(frame)
-        self.reference.append((target, defo, active, area))
+        self.reference.append((target, defo, active, area, force))
         if self.recorder is not None:
             self.recorder.write(
                 schemas.TOPIC_REFERENCE,
@@ -132,12 +140,31 @@ class _Trace:
                 point_deformation=defo,
                 point_index=np.asarray(self.layout.indices),
                 point_activated=active,
+                point_force=force,
             )
 
     def on_control(self, out: ControlOutput) -> None:
         if self._k % CONTROL_LOG_EVERY == 0:
             self.controls.append(out)
         self._k += 1
+
+    def truth(self) -> TruthArrays | None:
+        """The plant's truth per frame (float32 as logged), or None off the simulator."""
+        f = self.frames
+        if not f or any(x.truth is None for x in f):
+            return None
+        n = self.layout.count
+        return TruthArrays(
+            force_n=np.array([x.truth.resultant_force for x in f]),  # type: ignore[union-attr]
+            area_mm2=np.array([x.truth.contact_area for x in f]),  # type: ignore[union-attr]
+            taxel_force_n=np.array(
+                [x.truth.taxel_force.astype(np.float32) for x in f]  # type: ignore[union-attr]
+            ).reshape(len(f), n),
+            taxel_displacement_mm=np.array(
+                [x.truth.taxel_displacement.astype(np.float32) for x in f]  # type: ignore[union-attr]
+            ).reshape(len(f), n),
+            reference_area_mm2=np.array([r[3] for r in self.reference]),
+        )
 
     def metrics(self, times: Sequence[float]) -> list[dict[str, Any]]:
         f = self.frames
@@ -155,16 +182,31 @@ class _Trace:
             taxel_yz_mm=self.yz,
             taxel_index=np.asarray(self.layout.indices),
             times=times,
+            taxel_force_n=np.array([x.taxel_force.astype(np.float32) for x in f]).reshape(
+                len(f), n
+            ),
+            reference_taxel_force_n=np.array([r[4] for r in self.reference]).reshape(len(f), n),
+            taxel_area_mm2=np.asarray(self.layout.areas_mm2, dtype=float),
+            threshold_n=self.sensor.threshold_n,
+            truth=self.truth(),
         )
 
     def arrays(self) -> PressTrace:
         f, c = self.frames, self.controls
-        areas = self.layout.areas_mm2
+        tri = TaxelTriangulation.of(self.yz)
+        taxel_force = np.array([x.taxel_force for x in f]).reshape(len(f), -1)
+        ref_force = np.array([r[4] for r in self.reference]).reshape(len(f), -1)
+        areas = np.asarray(self.layout.areas_mm2, dtype=float)
+        thr = self.sensor.threshold_n
+        truth = self.truth()
         return PressTrace(
             frame_t=np.array([x.t for x in f]),
             force_n=np.array([x.resultant_force for x in f]),
             ee_depth_mm=np.array([x.ee_depth for x in f]),
-            contact_area_mm2=np.array([float(areas[x.activated].sum()) for x in f]),
+            hull_area_mm2=np.array([hull_area(self.yz[x.activated]) for x in f]),
+            subtaxel_area_mm2=np.atleast_1d(subtaxel_area(tri, taxel_force, areas, thr)),
+            true_force_n=None if truth is None else truth.force_n,
+            true_area_mm2=None if truth is None else truth.area_mm2,
             max_deformation_mm=np.array([float(np.max(x.taxel_displacement)) for x in f]),
             taxel_force_n=np.array([x.taxel_force for x in f]).reshape(len(f), -1),
             taxel_yz_mm=self.yz,
@@ -172,6 +214,7 @@ class _Trace:
             target_force_n=np.array([x.target_force_n for x in c]),
             reference_depth_mm=np.array([x.reference_depth_mm for x in c]),
             reference_area_mm2=np.array([r[3] for r in self.reference]),
+            reference_subtaxel_area_mm2=np.atleast_1d(subtaxel_area(tri, ref_force, areas, thr)),
             command_depth_mm=np.array([x.command_depth_mm for x in c]),
         )
 
@@ -258,8 +301,14 @@ def _validate(cfg: PressConfig) -> None:
         not math.isfinite(cfg.target_force_n) or cfg.target_force_n <= 0
     ):
         raise InputError(f"--target-force must be > 0 N, got {cfg.target_force_n!r}")
-    if not math.isfinite(cfg.noise_n) or cfg.noise_n < 0:
+    if cfg.noise_n is not None and (not math.isfinite(cfg.noise_n) or cfg.noise_n < 0):
         raise InputError(f"sensor noise must be >= 0 N, got {cfg.noise_n!r}")
+
+
+def _fingertip(cfg: PressConfig) -> FingertipParams:
+    """The preset, with ``--noise-n`` applied when given."""
+    tip = load_fingertip(cfg.fingertip)
+    return tip if cfg.noise_n is None else tip.with_noise(cfg.noise_n)
 
 
 def run_press(cfg: PressConfig) -> PressResult:
@@ -271,6 +320,7 @@ def run_press(cfg: PressConfig) -> PressResult:
         Bad configuration (nothing was started).
     """
     _validate(cfg)
+    tip = _fingertip(cfg)
     replayed = _replayed_material(cfg)
     material = resolve_material(cfg.material or replayed or "nano-foam", cfg.material_files)
     if replayed is not None and material.name != replayed:
@@ -302,7 +352,7 @@ def run_press(cfg: PressConfig) -> PressResult:
         material,
         template,
         seed=cfg.seed,
-        noise_n=cfg.noise_n,
+        fingertip=tip,
         station_file=cfg.station_file,
         replay=cfg.replay,
     )
@@ -330,6 +380,14 @@ def run_press(cfg: PressConfig) -> PressResult:
         },
         "channels_used": ["resultant", "taxels"],
         "command_line": list(cfg.command_line),
+        "fingertip": tip.describe() if cfg.device == "sim" else "the station's own fingertip",
+        "ground_truth_topics": list(schemas.GROUND_TRUTH_TOPICS) if cfg.device == "sim" else [],
+        "contact_area_definitions": {
+            "hull_area_mm2": "convex hull of the activated taxel positions (paper §V-C), mm²",
+            "subtaxel_area_mm2": "threshold contour of the interpolated excess pressure on "
+            "the taxel triangulation, mm²",
+            "true_area_mm2": "plant: face nodes in contact × cell area (simulation), mm²",
+        },
     }
     clash = sorted(set(cfg.extra_metadata) & set(metadata))
     if clash:
@@ -339,7 +397,8 @@ def run_press(cfg: PressConfig) -> PressResult:
         run_dir.mkdir(parents=True, exist_ok=False)
     except FileExistsError:
         raise InputError(f"run folder {run_dir} exists already; choose another --run-id") from None
-    sensor = SensorModel(station.info.taxels, controller.grid, quantum_n=0.0)
+    threshold = activation_threshold(device)
+    sensor = SensorModel(station.info.taxels, controller.grid, quantum_n=0.0, threshold_n=threshold)
     trace = _Trace(station.info.taxels, controller, sensor)
     with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
         trace.recorder = recorder
@@ -369,6 +428,9 @@ def run_press(cfg: PressConfig) -> PressResult:
         "gains": [gains.lambda1, gains.lambda2],
         "seed": cfg.seed,
         "samples": samples,
+        "metrics_against": "measured and ground truth" if trace.truth() is not None else
+        "measured only (no ground truth off the simulator)",
+        "fingertip": tip.name if cfg.device == "sim" else None,
         "units": UNITS,
         "catchctl_version": catchctl.__version__,
         "warnings": warnings,

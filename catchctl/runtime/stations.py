@@ -11,8 +11,9 @@ from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
 from catchctl.model.material import Material
 from catchctl.model.templates import Template
+from catchctl.sensing.presets import FingertipParams
 
-__all__ = ["DEVICES", "guarded", "make_station", "station_limits"]
+__all__ = ["DEVICES", "activation_threshold", "guarded", "make_station", "station_limits"]
 
 DEVICES = ("sim", "hardware", "replay")
 
@@ -24,6 +25,7 @@ def make_station(
     *,
     seed: int = 0,
     noise_n: float = 0.005,
+    fingertip: FingertipParams | None = None,
     station_file: Path | None = None,
     replay: Path | None = None,
 ) -> Station:
@@ -38,7 +40,8 @@ def make_station(
     """
     if device == "sim":
         return SimulatedStation(
-            material, SimulatorConfig(template=template, seed=seed, noise_n=noise_n)
+            material,
+            SimulatorConfig(template=template, seed=seed, noise_n=noise_n, fingertip=fingertip),
         )
     if device == "replay":
         if replay is None:
@@ -55,6 +58,22 @@ def make_station(
         require_hardware_sdks()
         return HardwareStation(load_station_config(station_file))
     raise InputError(f"unknown device {device!r}: use one of {', '.join(DEVICES)}")
+
+
+def activation_threshold(station: Station) -> float:
+    """The activation threshold a station's fingertip uses, N."""
+    tip = getattr(station, "fingertip_params", None)
+    if isinstance(tip, FingertipParams):
+        return tip.threshold_n
+    tactile = getattr(getattr(station, "config", None), "tactile", None)
+    value = getattr(tactile, "activation_threshold_n", None)
+    if isinstance(value, int | float):
+        return float(value)
+    meta = station.info.metadata
+    for key in ("sensor_threshold_n", "activation_threshold_n"):
+        if isinstance(meta.get(key), int | float):
+            return float(meta[key])
+    return 0.02  # the former default of the simulated fingertip
 
 
 def station_limits(station: Station) -> SafetyLimits | None:

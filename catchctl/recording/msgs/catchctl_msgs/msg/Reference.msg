@@ -16,3 +16,6 @@ float32[] point_deformation
 # (empty, or same length as point_y).
 uint32[] point_index
 bool[] point_activated
+# Noise-free force the reference traction puts on each point's taxel cell, N (empty, or
+# same length as point_y): the reference's sub-taxel contact area is computed from it.
+float32[] point_force
