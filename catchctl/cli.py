@@ -121,7 +121,13 @@ def simulate_cmd(
     ] = "sphere:13",
     every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
-    noise_n: Annotated[float, typer.Option("--noise-n", help="Taxel force noise sd, N.")] = 0.0,
+    noise_n: Annotated[
+        float | None, typer.Option("--noise-n", help="Taxel force noise sd, N [default: 0].")
+    ] = None,
+    fingertip: Annotated[
+        str | None,
+        typer.Option(help="Fingertip preset (ideal, white-noise, px6ax-realistic, …) or file."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     material_file: MaterialFiles = None,
 ) -> None:
@@ -143,6 +149,7 @@ def simulate_cmd(
         noise_n=noise_n,
         material_files=material_file or [],
         progress=sys.stderr.isatty() and not as_json,
+        fingertip=fingertip,
     )
     table = result.table(every)
     if as_json:
@@ -188,8 +195,12 @@ def press_cmd(
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results"),
     run_id: Annotated[str | None, typer.Option("--run-id", help="Name of the run folder.")] = None,
     noise_n: Annotated[
-        float, typer.Option("--noise-n", help="Simulated taxel force noise sd, N.")
-    ] = 0.005,
+        float | None,
+        typer.Option("--noise-n", help="Simulated taxel force noise sd, N [default: preset's]."),
+    ] = None,
+    fingertip: Annotated[
+        str, typer.Option(help="Simulated fingertip: preset name or preset .toml file.")
+    ] = "white-noise",
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     material_file: MaterialFiles = None,
 ) -> None:
@@ -212,6 +223,7 @@ def press_cmd(
         out=out,
         run_id=run_id,
         noise_n=noise_n,
+        fingertip=fingertip,
         material_files=tuple(material_file or ()),
         station_file=station,
         replay=replay,

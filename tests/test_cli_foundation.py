@@ -53,7 +53,7 @@ def test_simulate_indentation_prints_force_and_area():
         app, ["simulate", "--material", "silicone-40a", "--indent-mm", "0.5", "--duration", "2"]
     )
     assert result.exit_code == 0, result.output
-    assert "force_n" in result.output and "contact_area_mm2" in result.output
+    assert "force_n" in result.output and "hull_area_mm2" in result.output
 
 
 @pytest.mark.parametrize(

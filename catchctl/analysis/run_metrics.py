@@ -132,8 +132,11 @@ def sample_metrics(
         and threshold_n is not None
     )
     tri = TaxelTriangulation.of(yz) if sub or truth is not None else None
+    # A frame delivered with latency may leave no frame at or after the run's last sample
+    # time: then the last frame counts if it is less than one frame period early.
+    period = float(np.median(np.diff(ft))) if ft.size > 1 else 0.0
     for ts in times:
-        if ft.size == 0 or ts > ft[-1] + 1e-9:
+        if ft.size == 0 or ts > ft[-1] + 1e-9 + period:
             rows.append({"t_s": float(ts), "available": False})
             continue
         k = int(min(np.searchsorted(ft, ts - 1e-9), ft.size - 1))

@@ -6,14 +6,20 @@ at its step ``dt`` with the last command held, producing sensor frames at the se
 rate. The arm is ideal (the fingertip is where it was commanded); speed and depth limits
 belong to the safety layer, as on the real rig.
 
-The fingertip is a :class:`~catchctl.sensing.fingertip.Fingertip` with the parameters of
-a preset (``SimulatorConfig.fingertip``; without one, the config's own noise, quantum
-and threshold): at stage it powers up and tares exactly as the hardware driver does
+With a preset (``SimulatorConfig.fingertip``) the fingertip is a
+:class:`~catchctl.sensing.fingertip.Fingertip` with its parameters: at stage it powers
+up and tares exactly as the hardware driver does
 (:mod:`catchctl.sensing.tare`), and frames follow the preset's clock: sampled at
 ``k / rate`` plus jitter (to the plant step), delivered ``latency`` later, a fraction
 ``drop_probability`` lost (their ``seq`` skipped). Every frame carries the plant's truth
 at its sampling instant (:class:`~catchctl.devices.protocol.GroundTruth`). The noise,
 the clock and the baselines draw from three streams spawned from ``seed``.
+
+Without a preset the station keeps its former sensor for the callers that build it
+directly (calibrate): :meth:`SensorModel.sample` with the config's noise, quantum and
+threshold, taxels clipped at zero and summed (biased by about ``n σ/√(2π)`` at zero
+load, see :mod:`catchctl.sensing.tare`), frames at the nominal clock; the frames still
+carry the truth. ``press`` and ``simulate`` always pass a preset.
 """
 
 from __future__ import annotations
@@ -137,6 +143,18 @@ class SimulatedStation:
             rate_hz=tip.rate_hz,
         )
         self.fingertip = Fingertip(tip, self._layout)
+        self._legacy = None
+        if cfg.fingertip is None:
+            self._legacy = SensorModel(
+                self._layout,
+                self.grid,
+                noise_n=cfg.noise_n,
+                displacement_noise_mm=cfg.displacement_noise_mm,
+                quantum_n=cfg.quantum_n,
+                threshold_n=cfg.threshold_n,
+                field_channel=cfg.field_channel,
+                rate_hz=cfg.frame_rate_hz,
+            )
         y, z = self.grid.face_coordinates()
         self._patch = force_patch(y, z, cfg.force_patch_radius_mm, self.grid.cell_area)
         channels = (CHANNEL_TAXELS, CHANNEL_RESULTANT) + (
@@ -176,7 +194,9 @@ class SimulatedStation:
 
     def _seed_rngs(self) -> None:
         noise, clock, baseline = np.random.SeedSequence(self.config.seed).spawn(3)
-        self._rng = np.random.default_rng(noise)
+        # the former sensor keeps its former noise stream
+        legacy = self.config.fingertip is None
+        self._rng = np.random.default_rng(self.config.seed if legacy else noise)
         self._clock_rng = np.random.default_rng(clock)
         self._baseline_rng = np.random.default_rng(baseline)
 
@@ -189,7 +209,8 @@ class SimulatedStation:
         """Reset the sample to rest and the station time to 0."""
         self.plant.reset()
         self._seed_rngs()
-        self.fingertip.power_up_and_tare(self._baseline_rng)
+        if self._legacy is None:
+            self.fingertip.power_up_and_tare(self._baseline_rng)
         self._command = DepthCommand(0.0)
         self._frames.clear()
         self._pending.clear()
@@ -243,8 +264,14 @@ class SimulatedStation:
         true_force = self.sensor.taxel_forces(traction)
         true_disp = self.sensor.taxel_displacements(face_phi)
         t = self.plant.t
-        force = self.fingertip.read(true_force, t - self._last_sample_t, self._rng)
-        disp = self.fingertip.displacement(true_disp, self._rng)
+        if self._legacy is not None:
+            old = self._legacy.sample(t, self._seq, face_phi, traction, ee_depth, rng=self._rng)
+            force, disp = old.taxel_force, old.taxel_displacement
+            resultant, active = old.resultant_force, old.activated
+        else:
+            force = self.fingertip.read(true_force, t - self._last_sample_t, self._rng)
+            disp = self.fingertip.displacement(true_disp, self._rng)
+            resultant, active = taxel_resultant(force), activation(force, tip.threshold_n)
         self._last_sample_t = t
         field_phi = field_force = None
         if self.config.field_channel:
@@ -263,8 +290,8 @@ class SimulatedStation:
             seq=self._seq,
             taxel_force=force,
             taxel_displacement=disp,
-            activated=activation(force, tip.threshold_n),
-            resultant_force=taxel_resultant(force),
+            activated=active,
+            resultant_force=resultant,
             ee_depth=float(ee_depth),
             field_phi=field_phi,
             field_force=field_force,

@@ -99,11 +99,11 @@ TOPIC_CONTROLLER = "/catchctl/controller"
 TOPIC_SAFETY = "/catchctl/safety"
 # Ground truth (simulation only), in its own namespace so that no reader mistakes it for
 # a measurement: the plant's resultant, contact area and per-taxel values, and its face.
-TOPIC_TRUE_WRENCH = "/ground_truth/wrench"
-TOPIC_TRUE_CONTACT = "/ground_truth/contact"
-TOPIC_TRUE_FACE = "/ground_truth/face"
+TOPIC_TRUE_WRENCH = "/catchctl/ground_truth/wrench"
+TOPIC_TRUE_CONTACT = "/catchctl/ground_truth/contact"
+TOPIC_TRUE_FACE = "/catchctl/ground_truth/face"
 GROUND_TRUTH_TOPICS: tuple[str, ...] = (TOPIC_TRUE_WRENCH, TOPIC_TRUE_CONTACT, TOPIC_TRUE_FACE)
-"""Topics that carry the simulator's truth, not a measurement (``/ground_truth/``)."""
+"""Topics that carry the simulator's truth, not a measurement (``/catchctl/ground_truth/``)."""
 
 TOPICS: Mapping[str, str] = MappingProxyType(
     {

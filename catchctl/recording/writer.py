@@ -401,7 +401,7 @@ class RunRecorder:
         self._after_write(frame.t)
 
     def _write_truth(self, ns: int, header: Any, seq: int, frame: SensorFrame) -> None:
-        """The frame's ground truth on the ``/ground_truth/`` topics (simulation only)."""
+        """The frame's ground truth on the ``/catchctl/ground_truth/`` topics (simulation only)."""
         truth = frame.truth
         assert truth is not None
         wrench = self._WrenchStamped(

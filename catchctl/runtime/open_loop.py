@@ -8,8 +8,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from catchctl.analysis.metrics import hull_area
 from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, Station
 from catchctl.errors import InputError
+from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 
 __all__ = ["OpenLoopRun", "ramp_hold", "run_open_loop"]
 
@@ -30,19 +32,32 @@ class OpenLoopRun:
     frames: list[SensorFrame]
     taxel_areas_mm2: np.ndarray
     meta: dict[str, object] = field(default_factory=dict)
+    taxel_yz_mm: np.ndarray | None = None
+    threshold_n: float = 0.02
 
     def to_pandas(self) -> pd.DataFrame:
-        """One row per frame: time, depth, resultant force, contact area, peak compression."""
-        rows = [
-            {
+        """One row per frame: time, depth, measured resultant force, the contact areas
+        (``hull_area_mm2``, the paper's; ``subtaxel_area_mm2``), peak compression, and the
+        plant's ``true_force_n`` and ``true_area_mm2`` where the frames carry the truth."""
+        yz = self.taxel_yz_mm
+        tri = None if yz is None else TaxelTriangulation.of(yz)
+        rows = []
+        for f in self.frames:
+            row: dict[str, float] = {
                 "t_s": f.t,
                 "depth_mm": f.ee_depth,
                 "force_n": f.resultant_force,
-                "contact_area_mm2": float(self.taxel_areas_mm2[f.activated].sum()),
-                "max_compression_mm": float(np.max(f.taxel_displacement, initial=0.0)),
             }
-            for f in self.frames
-        ]
+            if yz is not None and tri is not None:
+                row["hull_area_mm2"] = hull_area(yz[f.activated])
+                row["subtaxel_area_mm2"] = float(
+                    subtaxel_area(tri, f.taxel_force, self.taxel_areas_mm2, self.threshold_n)
+                )
+            row["max_compression_mm"] = float(np.max(f.taxel_displacement, initial=0.0))
+            if f.truth is not None:
+                row["true_force_n"] = f.truth.resultant_force
+                row["true_area_mm2"] = f.truth.contact_area
+            rows.append(row)
         return pd.DataFrame(rows)
 
 
@@ -78,4 +93,11 @@ def run_open_loop(
     finally:
         station.stop()
         station.unstage()
-    return OpenLoopRun(frames, np.asarray(station.info.taxels.areas_mm2))
+    from catchctl.runtime.stations import activation_threshold
+
+    return OpenLoopRun(
+        frames,
+        np.asarray(station.info.taxels.areas_mm2),
+        taxel_yz_mm=np.asarray(station.info.taxels.positions_mm, dtype=float),
+        threshold_n=activation_threshold(station),
+    )

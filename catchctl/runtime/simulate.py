@@ -17,6 +17,7 @@ from catchctl.materials import resolve_material
 from catchctl.model.material import Material
 from catchctl.model.templates import parse_template
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
+from catchctl.sensing.presets import load_fingertip
 from catchctl.units import UNITS
 
 __all__ = ["SimulationResult", "simulate"]
@@ -31,6 +32,7 @@ class SimulationResult:
     level: float
     run: OpenLoopRun
     template: str
+    fingertip: str = "custom"
 
     def table(self, every_s: float) -> pd.DataFrame:
         """Frames decimated to one row every ``every_s`` seconds."""
@@ -47,8 +49,9 @@ class SimulationResult:
         unit = "mm" if self.mode == "indent" else "N"
         return (
             f"# {self.material.name}: open-loop ramp-and-hold, {self.mode} {self.level:g} {unit}, "
-            f"template {self.template}; resultant force from the taxels, contact area from "
-            "activated taxels (mm, N, s)"
+            f"template {self.template}, fingertip {self.fingertip}; force_n from the taxels, "
+            "hull_area_mm2 = convex hull of the activated taxels, subtaxel_area_mm2 = sub-taxel "
+            "estimate, true_* = the plant's truth (mm, N, s)"
         )
 
     def to_json(self, every_s: float) -> dict[str, object]:
@@ -58,6 +61,7 @@ class SimulationResult:
             "mode": self.mode,
             "level": self.level,
             "template": self.template,
+            "fingertip": self.fingertip,
             "units": UNITS,
             "rows": self.table(every_s).to_dict(orient="records"),
         }
@@ -71,9 +75,10 @@ def simulate(
     ramp_s: float = 1.0,
     template: str = "sphere:13",
     seed: int = 0,
-    noise_n: float = 0.0,
+    noise_n: float | None = None,
     material_files: Iterable[str | Path] = (),
     progress: bool = False,
+    fingertip: str | None = None,
 ) -> SimulationResult:
     """Run the open-loop press and return its frames.
 
@@ -90,8 +95,12 @@ def simulate(
         raise InputError(f"--ramp-s must be >= 0 s, got {ramp_s!r}")
     if not math.isfinite(duration_s) or duration_s <= 0:
         raise InputError(f"--duration must be > 0 s, got {duration_s!r}")
-    if not math.isfinite(noise_n) or noise_n < 0:
+    if noise_n is not None and (not math.isfinite(noise_n) or noise_n < 0):
         raise InputError(f"--noise-n must be >= 0 N, got {noise_n!r}")
+    # without --fingertip the former sensor: noise-free unless --noise-n, 0.01 N rounding
+    tip = None if fingertip is None else load_fingertip(fingertip)
+    if tip is not None and noise_n is not None:
+        tip = tip.with_noise(noise_n)
     if indent_mm is not None:
         if not math.isfinite(indent_mm) or indent_mm <= 0:
             raise InputError(f"--indent-mm must be > 0 mm, got {indent_mm!r}")
@@ -111,8 +120,11 @@ def simulate(
                 f"({mat.limits.max_force_n:g} N)"
             )
         mode, level = "force", force_n
-    tip = parse_template(template)
-    station = SimulatedStation(mat, SimulatorConfig(template=tip, seed=seed, noise_n=noise_n))
+    shape = parse_template(template)
+    station = SimulatedStation(
+        mat,
+        SimulatorConfig(template=shape, seed=seed, noise_n=noise_n or 0.0, fingertip=tip),
+    )
 
     def program(t: float) -> DepthCommand | ForceCommand:
         value = ramp_hold(t, level, ramp_s)
@@ -128,4 +140,6 @@ def simulate(
             )
     else:
         run = run_open_loop(station, program, duration_s)
-    return SimulationResult(mat, mode, level, run, tip.describe())
+    return SimulationResult(
+        mat, mode, level, run, shape.describe(), "custom" if tip is None else tip.name
+    )

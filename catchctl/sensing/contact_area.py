@@ -7,12 +7,19 @@ contact plane:
     The paper's (§V-C): the area of the convex hull of the activated taxels' positions.
     It moves in steps of whole taxels and is 0 with fewer than three activated taxels.
 ``subtaxel_area_mm2``
-    The area where the piecewise-linear interpolant, on the Delaunay triangulation of
-    the taxel positions, of ``g_i = (F_i − F_thr) / A_i`` is positive, ``F_i`` the taxel's
-    force, ``F_thr`` the activation threshold and ``A_i`` its tributary area. ``g_i > 0``
-    exactly when taxel ``i`` is activated, so the region holds every activated taxel and
-    its edge is the threshold contour of the interpolated excess pressure; it moves
-    continuously with the readings, hence with depth.
+    A coverage estimate that moves continuously with the readings: an activated taxel
+    whose triangulation neighbours are all activated counts with its whole tributary area;
+    an activated taxel on the edge of the contact counts with the fraction
+    ``min(1, p_i / p̂_i)`` of it, ``p_i = F_i / A_i`` its mean pressure and ``p̂_i`` the
+    largest mean pressure of its activated neighbours (the pressure a fully covered cell
+    next to it carries). A boundary cell that the contact covers partly reads a smaller
+    mean pressure than its covered neighbour, so the fraction estimates the covered part.
+    Where the pressure falls towards the edge of the contact (a sphere's does) the
+    fraction is low: measured 10–20 % below the plant's contact area (docs/sensing.md).
+
+    A first attempt, the threshold contour of the interpolated pressure on the taxel
+    triangulation, overshot the plant's area 2–3× (the interpolant between a loaded and
+    an unloaded taxel reaches the threshold near the unloaded one), and was dropped.
 
 Pure numerics.
 """
@@ -87,26 +94,18 @@ def subtaxel_area(
     -------
     float, or ndarray of shape (k,)
     """
-    f = np.asarray(force_n, dtype=float)
-    g = (f - threshold_n) / np.asarray(taxel_area_mm2, dtype=float)
-    gv = g[..., tri.simplices]  # (..., m, 3)
-    pos = gv > 0
-    npos = pos.sum(axis=-1)
-    frac = np.zeros(gv.shape[:-1])
-    frac[npos == 3] = 1.0
-    # One vertex above: the positive corner triangle, fraction g_p² / ((g_p − g_a)(g_p − g_b)).
-    # Two above: the whole less the negative corner, with the same formula for g_n.
-    for count, lone_sign in ((1, True), (2, False)):
-        sel = npos == count
-        if not np.any(sel):
-            continue
-        v = gv[sel]
-        lone_mask = pos[sel] if lone_sign else ~pos[sel]
-        k = np.argmax(lone_mask, axis=-1)
-        rows = np.arange(v.shape[0])
-        gl = v[rows, k]
-        others = np.stack([v[rows, (k + 1) % 3], v[rows, (k + 2) % 3]], axis=-1)
-        corner = gl**2 / ((gl - others[:, 0]) * (gl - others[:, 1]))
-        frac[sel] = corner if lone_sign else 1.0 - corner
-    area = (frac * tri.areas_mm2).sum(axis=-1)
-    return float(area) if np.ndim(area) == 0 else area
+    f = np.atleast_2d(np.asarray(force_n, dtype=float))
+    a = np.asarray(taxel_area_mm2, dtype=float)
+    act = f > threshold_n
+    p = np.where(act, f / a, 0.0)
+    i, j = tri.edges[:, 0], tri.edges[:, 1]
+    # largest pressure among each taxel's activated neighbours, and whether all are activated
+    p_hat = np.zeros_like(p)
+    inactive_nb = np.zeros(p.shape, dtype=int)
+    for src, dst in ((i, j), (j, i)):
+        np.maximum.at(p_hat.T, dst, p[:, src].T)
+        np.add.at(inactive_nb.T, dst, (~act[:, src]).T.astype(int))
+    p_hat = np.maximum(p_hat, p)
+    frac = np.where(inactive_nb == 0, 1.0, np.minimum(1.0, p / np.where(p_hat > 0, p_hat, 1.0)))
+    area = np.where(act, frac, 0.0) @ a
+    return float(area[0]) if np.ndim(force_n) == 1 else area
