@@ -7,15 +7,15 @@ contact plane:
     The paper's (§V-C): the area of the convex hull of the activated taxels' positions.
     It moves in steps of whole taxels and is 0 with fewer than three activated taxels.
 ``subtaxel_area_mm2``
-    A coverage estimate that moves continuously with the readings: an activated taxel
-    whose triangulation neighbours are all activated counts with its whole tributary area;
-    an activated taxel on the edge of the contact counts with the fraction
-    ``min(1, p_i / p̂_i)`` of it, ``p_i = F_i / A_i`` its mean pressure and ``p̂_i`` the
-    largest mean pressure of its activated neighbours (the pressure a fully covered cell
-    next to it carries). A boundary cell that the contact covers partly reads a smaller
-    mean pressure than its covered neighbour, so the fraction estimates the covered part.
-    Where the pressure falls towards the edge of the contact (a sphere's does) the
-    fraction is low: measured 10–20 % below the plant's contact area (docs/sensing.md).
+    A coverage estimate that moves continuously with the readings: each activated taxel
+    counts with the fraction ``min(1, p_i / p̂_i)`` of its tributary area, ``p_i = F_i /
+    A_i`` its mean pressure and ``p̂_i`` the largest mean pressure among it and its
+    activated Delaunay neighbours (the pressure of the most loaded cell next to it). Cells
+    inside a uniform contact count fully; a boundary cell that the contact covers partly
+    reads a smaller mean pressure than its loaded neighbour, so the fraction estimates
+    the covered part. A newly activated taxel adds only ``F_thr / p̂``: no jumps. Where
+    the pressure falls towards the edge of the contact (a sphere's does) the estimate is
+    low: measured 15–25 % below the plant's contact area (docs/sensing.md).
 
     A first attempt, the threshold contour of the interpolated pressure on the taxel
     triangulation, overshot the plant's area 2–3× (the interpolant between a loaded and
@@ -99,13 +99,10 @@ def subtaxel_area(
     act = f > threshold_n
     p = np.where(act, f / a, 0.0)
     i, j = tri.edges[:, 0], tri.edges[:, 1]
-    # largest pressure among each taxel's activated neighbours, and whether all are activated
-    p_hat = np.zeros_like(p)
-    inactive_nb = np.zeros(p.shape, dtype=int)
+    # largest pressure among each taxel and its activated neighbours
+    p_hat = p.copy()
     for src, dst in ((i, j), (j, i)):
         np.maximum.at(p_hat.T, dst, p[:, src].T)
-        np.add.at(inactive_nb.T, dst, (~act[:, src]).T.astype(int))
-    p_hat = np.maximum(p_hat, p)
-    frac = np.where(inactive_nb == 0, 1.0, np.minimum(1.0, p / np.where(p_hat > 0, p_hat, 1.0)))
+    frac = np.minimum(1.0, p / np.where(p_hat > 0, p_hat, 1.0))
     area = np.where(act, frac, 0.0) @ a
     return float(area[0]) if np.ndim(force_n) == 1 else area
