@@ -243,15 +243,23 @@ def press_cmd(
         )
         typer.echo(
             f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
+            f" {'FTE_true N':>10} {'CDE_true':>8}"
         )
         for row in s["samples"]:
             if not row["available"]:
                 typer.echo(f"{row['t_s']:>6g}   (not reached)")
                 continue
+            true = ""
+            if "fte_true_n" in row:
+                true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
             typer.echo(
                 f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
-                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}"
+                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
             )
+        typer.echo(
+            "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
+            f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
+        )
         typer.echo(f"log, report and summary: {result.run_dir}")
     if result.outcome.stop_reason:
         typer.echo(f"catchctl: run stopped: {result.outcome.stop_reason}", err=True)
