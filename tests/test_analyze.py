@@ -284,7 +284,9 @@ def test_a_log_with_a_cut_summary_is_read_by_a_scan_with_the_same_numbers(study)
     record = read_run(study.cut, TIMES)
     direct = _recompute(study.runs[("nano-foam", 1)] / "run.mcap")
     for mine, ref in zip(record.samples, direct, strict=True):
-        assert mine == ref
+        # the recomputation covers the paper's metrics; the reader adds the sub-taxel
+        # and ground-truth ones
+        assert {k: mine[k] for k in ref} == ref
 
 
 def test_traces_are_the_frames_at_10_hz(study):

@@ -50,7 +50,7 @@ from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 
 from catchctl.analysis.metrics import hull_area
-from catchctl.analysis.run_metrics import sample_metrics
+from catchctl.analysis.run_metrics import TruthArrays, sample_metrics
 from catchctl.errors import CatchctlError, InputError, LogFormatError
 from catchctl.recording import schemas
 from catchctl.recording.reader import RunLog, open_run, point_cloud_array
@@ -157,6 +157,11 @@ class RunRecord:
         The 10 Hz traces (None when stopped).
     notes : list of str
         What was assumed while reading (e.g. where the taxel positions came from).
+    has_truth : bool
+        The log carries the simulator's ground truth (``/catchctl/ground_truth/``), so
+        the samples hold the metrics against the truth too; a rig's log does not.
+    fingertip : dict or None
+        The simulated fingertip's preset as recorded (None for a rig or an old log).
     """
 
     path: Path
@@ -171,6 +176,8 @@ class RunRecord:
     samples: list[dict[str, Any]] = field(default_factory=list)
     trace: RunTrace | None = None
     notes: list[str] = field(default_factory=list)
+    has_truth: bool = False
+    fingertip: dict[str, Any] | None = None
 
     @property
     def stopped(self) -> bool:
@@ -327,6 +334,14 @@ def _extract(topic: str, msg: Any) -> Any:
         return (
             np.array(cloud["deformation"], dtype=np.float32),
             np.array(cloud["activated"], dtype=bool),
+            np.array(cloud["force"], dtype=np.float32),
+        )
+    if topic == schemas.TOPIC_TRUE_CONTACT:
+        return (
+            float(msg.resultant_force),
+            float(msg.contact_area),
+            np.array(msg.point_force, dtype=np.float32),
+            np.array(msg.point_deformation, dtype=np.float32),
         )
     return (
         float(msg.target_force),
@@ -335,7 +350,31 @@ def _extract(topic: str, msg: Any) -> Any:
         np.array(msg.point_y, dtype=float),
         np.array(msg.point_z, dtype=float),
         np.array(msg.point_index),
+        # logs written before the sub-taxel area have no point_force (empty then)
+        np.array(getattr(msg, "point_force", ()), dtype=np.float32),
+        float(msg.reference_area),
     )
+
+
+def _frame_period(log: RunLog) -> float:
+    """The station's nominal frame period, s (0 when the log does not say)."""
+    rate = _number((log.station or {}).get("frame_rate_hz"))
+    return 1.0 / rate if rate and rate > 0 else 0.0
+
+
+def _threshold(log: RunLog) -> float | None:
+    """The activation threshold the run's fingertip used, N, if the log says."""
+    tip = log.run.get("fingertip")
+    if isinstance(tip, dict):
+        value = _number(tip.get("threshold_n"))
+        if value is not None:
+            return value
+    meta = (log.station or {}).get("metadata") or {}
+    for key in ("sensor_threshold_n", "activation_threshold_n"):
+        value = _number(meta.get(key))
+        if value is not None:
+            return value
+    return None
 
 
 def _layout(log: RunLog, first_ref: tuple[Any, ...], n: int) -> tuple[np.ndarray, np.ndarray, str]:
@@ -380,6 +419,12 @@ def _read_pass(
     missing = [t for t in _TOPICS if t not in log.topics]
     if missing:
         raise _Skip(f"no {', '.join(missing)} topic: FTE and CDE need it")
+    truth_topic = schemas.TOPIC_TRUE_CONTACT
+    with_truth = (
+        truth_topic in log.topics
+        and log.message_counts.get(truth_topic, 0) == log.message_counts.get(_TOPICS[0], 0)
+    )
+    topics = (*_TOPICS, truth_topic) if with_truth else _TOPICS
     counts = {t: log.message_counts.get(t, 0) for t in _TOPICS}
     if counts[schemas.TOPIC_WRENCH] == 0:
         raise _Skip("no sensor frames recorded")
@@ -390,12 +435,12 @@ def _read_pass(
             f"{counts[schemas.TOPIC_WRENCH]} frames)"
         )
     period = 1.0 / trace_hz if trace_hz > 0 else 0.0
-    pickers = {t: _Picker(times, period) for t in _TOPICS}
-    values: dict[str, dict[float, Any]] = {t: {} for t in _TOPICS}
+    pickers = {t: _Picker(times, period) for t in topics}
+    values: dict[str, dict[float, Any]] = {t: {} for t in topics}
     sample_t: list[float] = []
     trace_t: list[float] = []
     stream = _indexed_stream if log.is_complete else _scanned_stream
-    for topic, t, decode in stream(log, _TOPICS, ordered):
+    for topic, t, decode in stream(log, topics, ordered):
         sample, trace = pickers[topic].offer(t, decode)
         if sample or trace:
             values[topic][t] = _extract(topic, decode())
@@ -414,7 +459,7 @@ def _read_pass(
 
     # sample frames and the last frame, in time order
     rows_t = sorted({*sample_t, t_last})
-    for topic in _TOPICS[1:]:
+    for topic in topics[1:]:
         lost = [t for t in rows_t if t not in values[topic]]
         if lost:
             raise _Skip(f"the frame at t = {lost[0]:.6g} s has no {topic} message")
@@ -424,6 +469,30 @@ def _read_pass(
     if any(x[0].size != n for x in taxels) or any(r[1].size != n for r in refs):
         raise _Skip("the taxel count changes within the run, or the reference is not on the taxels")
     yz, index, note = _layout(log, refs[0], n)
+    notes = [note] if note else []
+    taxels_rec = (log.station or {}).get("taxels") or {}
+    areas = np.asarray(taxels_rec.get("areas_mm2", []), dtype=float)
+    threshold = _threshold(log)
+    sub = (
+        areas.shape == (n,)
+        and threshold is not None
+        and all(r[6].size == n for r in refs)
+    )
+    if not sub:
+        notes.append(
+            "no sub-taxel area: the log lacks the taxel areas, the activation threshold or "
+            "the reference's taxel forces"
+        )
+    truth = None
+    if with_truth:
+        tv = [values[truth_topic][t] for t in rows_t]
+        truth = TruthArrays(
+            force_n=np.array([x[0] for x in tv]),
+            area_mm2=np.array([x[1] for x in tv]),
+            taxel_force_n=np.array([x[2] for x in tv]).reshape(len(rows_t), n),
+            taxel_displacement_mm=np.array([x[3] for x in tv]).reshape(len(rows_t), n),
+            reference_area_mm2=np.array([r[7] for r in refs]),
+        )
     samples = sample_metrics(
         frame_t=np.array(rows_t),
         force_n=np.array([values[schemas.TOPIC_WRENCH][t] for t in rows_t]),
@@ -435,6 +504,14 @@ def _read_pass(
         taxel_yz_mm=yz,
         taxel_index=index,
         times=times,
+        taxel_force_n=np.array([x[2] for x in taxels]).reshape(len(rows_t), n) if sub else None,
+        reference_taxel_force_n=np.array([r[6] for r in refs]).reshape(len(rows_t), n)
+        if sub
+        else None,
+        taxel_area_mm2=areas if sub else None,
+        threshold_n=threshold,
+        truth=truth,
+        frame_period_s=_frame_period(log),
     )
 
     hull = _HullCache(yz)
@@ -450,7 +527,7 @@ def _read_pass(
         contact_area_mm2=np.array([hull(values[schemas.TOPIC_TAXELS][t][1]) for t in kept]),
         reference_area_mm2=np.array([hull(values[schemas.TOPIC_REFERENCE][t][2]) for t in kept]),
     )
-    return samples, trace, frames.count, t_last, [note] if note else []
+    return samples, trace, frames.count, t_last, notes
 
 
 def _number(value: Any) -> float | None:
@@ -545,6 +622,9 @@ def read_run(
         return SkippedLog(p, f"unreadable log: {_reason(err, p)}")
     record.samples, record.trace, record.n_frames, record.t_end = samples, trace, n_frames, t_last
     record.notes.extend(notes)
+    record.has_truth = bool(samples) and any("fte_true_n" in s for s in samples)
+    tip = run.get("fingertip")
+    record.fingertip = tip if isinstance(tip, dict) else None
     return record
 
 

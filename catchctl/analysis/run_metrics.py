@@ -89,6 +89,7 @@ def sample_metrics(
     taxel_area_mm2: np.ndarray | None = None,
     threshold_n: float | None = None,
     truth: TruthArrays | None = None,
+    frame_period_s: float = 0.0,
 ) -> list[dict[str, Any]]:
     """Metrics at each of ``times``.
 
@@ -116,6 +117,11 @@ def sample_metrics(
         The activation threshold (N), for the sub-taxel areas.
     truth : TruthArrays, optional
         The plant's truth (simulation).
+    frame_period_s : float
+        The sensor's frame period, s: a sample time after the last frame counts as
+        reached (with the last frame) when it is less than 1.5 periods after it (the
+        frame clock is rounded to the plant step and jitters), because a frame delivered
+        with latency may leave none at or after the run's end.
 
     Returns
     -------
@@ -132,11 +138,9 @@ def sample_metrics(
         and threshold_n is not None
     )
     tri = TaxelTriangulation.of(yz) if sub or truth is not None else None
-    # A frame delivered with latency may leave no frame at or after the run's last sample
-    # time: then the last frame counts if it is less than one frame period early.
-    period = float(np.median(np.diff(ft))) if ft.size > 1 else 0.0
+    late = 1.5 * max(float(frame_period_s), 0.0)
     for ts in times:
-        if ft.size == 0 or ts > ft[-1] + 1e-9 + period:
+        if ft.size == 0 or ts > ft[-1] + 1e-9 + late:
             rows.append({"t_s": float(ts), "available": False})
             continue
         k = int(min(np.searchsorted(ft, ts - 1e-9), ft.size - 1))

@@ -316,6 +316,13 @@ def _metrics_frame(groups: dict[str, Group]) -> pd.DataFrame:
                         "cde": _nan_if_none(s.get("cde")),
                         "cde_dist_mm": _nan_if_none(s.get("cde_dist_mm")),
                         "cde_area_mm2": _nan_if_none(s.get("cde_area_mm2")),
+                        "cde_subtaxel": _nan_if_none(s.get("cde_subtaxel")),
+                        "fte_true_N": _nan_if_none(s.get("fte_true_n")),
+                        "cde_true": _nan_if_none(s.get("cde_true")),
+                        "true_force_n": _nan_if_none(s.get("true_force_n")),
+                        "hull_area_mm2": _nan_if_none(s.get("hull_area_mm2")),
+                        "subtaxel_area_mm2": _nan_if_none(s.get("subtaxel_area_mm2")),
+                        "true_area_mm2": _nan_if_none(s.get("true_area_mm2")),
                         "cde_reason": s.get("cde_reason") or "",
                         "t_end_s": run.t_end,
                         "path": str(run.path),
@@ -326,7 +333,9 @@ def _metrics_frame(groups: dict[str, Group]) -> pd.DataFrame:
         columns=[
             "material", "base_material", "condition", "trial", "run_id", "seed", "t_s",
             "available", "frame_t_s", "target_force_n", "force_n", "fte_N", "cde",
-            "cde_dist_mm", "cde_area_mm2", "cde_reason", "t_end_s", "path",
+            "cde_dist_mm", "cde_area_mm2", "cde_subtaxel", "fte_true_N", "cde_true",
+            "true_force_n", "hull_area_mm2", "subtaxel_area_mm2", "true_area_mm2",
+            "cde_reason", "t_end_s", "path",
         ],
     )  # fmt: skip
 

@@ -30,6 +30,7 @@ from catchctl.runtime.files import atomic_write_text
 __all__ = [
     "QUANTITIES",
     "TABLE2_QUANTITIES",
+    "TRUTH_QUANTITIES",
     "Table2",
     "load_paper_table2",
     "material_key",
@@ -41,8 +42,17 @@ QUANTITIES: dict[str, tuple[str, str]] = {
     "cde": ("CDE", ""),
     "cde_dist_mm": ("ε_dist", "mm"),
     "cde_area_mm2": ("ε_area", "mm²"),
+    "fte_true_N": ("FTE vs truth", "N"),
+    "cde_subtaxel": ("CDE sub-taxel area", ""),
+    "cde_true": ("CDE vs truth", ""),
 }
-"""Column → (label, unit) of every quantity a table may summarise."""
+"""Column → (label, unit) of every quantity a table may summarise. ``fte_N`` and ``cde``
+are as measured by the fingertip (``cde`` with the paper's hull area), ``cde_subtaxel``
+with the sub-taxel area; ``fte_true_N`` and ``cde_true`` are against the plant's truth
+(simulation only; NaN for a rig's logs)."""
+
+TRUTH_QUANTITIES: tuple[str, ...] = ("fte_true_N", "cde_true")
+"""The quantities that only a simulation with ground truth has."""
 
 TABLE2_QUANTITIES: tuple[str, str] = ("fte_N", "cde")
 """The two blocks of the paper's Table II, in its order."""
@@ -122,19 +132,21 @@ class Table2:
         """Paper layout: one row per material, columns ``{q}@{t}s_{mean|sd|n}`` for each
         quantity and time (in that order), then the paper's ``paper_{q}@{t}s_{mean|sd}``."""
         qs = tuple(quantities or self.quantities)
-        out = pd.DataFrame(index=pd.Index(self.materials, name="material"))
+        index = pd.Index(self.materials, name="material")
+        cols: dict[str, pd.Series] = {}
         paper_cols: dict[str, pd.Series] = {}
         for q in qs:
             for t in self.times:
                 part = self._cell(q, t)
                 stem = f"{q}@{t:g}s"
-                out[f"{stem}_mean"] = part["mean"]
-                out[f"{stem}_sd"] = part["sd"]
-                out[f"{stem}_n"] = part["n"].astype("Int64")
+                cols[f"{stem}_mean"] = part["mean"]
+                cols[f"{stem}_sd"] = part["sd"]
+                cols[f"{stem}_n"] = part["n"].astype("Int64")
                 paper_cols[f"paper_{stem}_mean"] = part["paper_mean"]
                 paper_cols[f"paper_{stem}_sd"] = part["paper_sd"]
-        for name, col in paper_cols.items():
-            out[name] = col
+        # one concat: column by column insertion fragments the frame (pandas warns)
+        out = pd.concat({**cols, **paper_cols}, axis=1)
+        out.index = index
         return out
 
     def _cell(self, q: str, t: float) -> pd.DataFrame:
@@ -194,8 +206,32 @@ class Table2:
         if parts:
             out += ["", "**CDE parts (measured): mean ± sd**", ""]
             out += self._md_block(parts, decimals, paper=False)
+        side = [q for q in ("fte_N", "fte_true_N", "cde", "cde_subtaxel", "cde_true")
+                if q in self.quantities]  # fmt: skip
+        if self.has_truth():
+            out += [
+                "",
+                "**Measured by the fingertip beside against the plant's truth: mean ± sd**",
+                "",
+                "FTE and CDE as the fingertip measures them (CDE with the paper's hull area, "
+                "and with the sub-taxel area), FTE vs truth = |target − plant's resultant|, "
+                "CDE vs truth = the reference against the plant's face and contact area.",
+                "",
+            ]
+            out += self._md_block(side, decimals, paper=False)
+        else:
+            out += [
+                "",
+                "No ground truth in these logs (a rig, or a replay): FTE and CDE above are "
+                "as measured by the fingertip only.",
+            ]
         out.append("")
         return "\n".join(out)
+
+    def has_truth(self) -> bool:
+        """Whether any cell holds a value against the plant's truth (simulation)."""
+        s = self.stats
+        return bool(s.loc[s["quantity"].isin(TRUTH_QUANTITIES), "n"].sum() > 0)
 
     def _has_paper(self, material: str) -> bool:
         s = self.stats

@@ -115,6 +115,7 @@ class _Trace:
         self.controls: list[ControlOutput] = []
         self._k = 0
         self.recorder: RunRecorder | None = None
+        self.frame_period_s = 0.0
 
     def on_frame(self, frame: SensorFrame) -> None:
         target = self.controller.targets.profile(frame.t)
@@ -189,6 +190,7 @@ class _Trace:
             taxel_area_mm2=np.asarray(self.layout.areas_mm2, dtype=float),
             threshold_n=self.sensor.threshold_n,
             truth=self.truth(),
+            frame_period_s=self.frame_period_s,
         )
 
     def arrays(self) -> PressTrace:
@@ -400,6 +402,7 @@ def run_press(cfg: PressConfig) -> PressResult:
     threshold = activation_threshold(device)
     sensor = SensorModel(station.info.taxels, controller.grid, quantum_n=0.0, threshold_n=threshold)
     trace = _Trace(station.info.taxels, controller, sensor)
+    trace.frame_period_s = 1.0 / station.info.frame_rate_hz
     with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
         trace.recorder = recorder
         subscribers: list[Any] = [_Log(recorder), trace]
