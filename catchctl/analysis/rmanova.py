@@ -45,6 +45,7 @@ __all__ = [
     "PosthocResult",
     "RMAnovaResult",
     "Sphericity",
+    "degenerate_data",
     "holm",
     "mauchly",
     "mixed_anova",
@@ -58,6 +59,33 @@ NOT_COMPUTABLE = "not computable"
 # A sum of squares below this fraction of Σy² is rounding noise, not variance: with
 # constant data AnovaRM returns e.g. F = -2.3 from such noise.
 _ZERO_SS_RTOL = 1e-12
+# Eigenvalues of the contrast covariance below this fraction of the largest count as 0.
+_SINGULAR_RTOL = 1e-10
+
+
+def degenerate_data(y: np.ndarray, levels: Sequence[Hashable], within: str) -> list[str]:
+    """What makes a subjects × levels table degenerate for an F-test, in words.
+
+    Constant levels (zero variance across subjects) and a table in which at most one
+    cell differs from all the others (then F = 1 exactly whatever the data: the single
+    cell's deviation splits evenly between the effect and the error).
+    """
+    y = np.asarray(y, dtype=float)
+    out: list[str] = []
+    if y.size == 0:
+        return out
+    scale = max(float(np.max(np.abs(y))), np.finfo(float).tiny)
+    const = [lv for j, lv in enumerate(levels) if np.ptp(y[:, j]) <= 1e-12 * scale]
+    if const and len(const) < y.shape[1]:
+        vals = ", ".join(f"{_plain(lv)}" for lv in const)
+        out.append(f"zero variance: every subject has the same value at {within} = {vals}")
+    values, counts = np.unique(np.round(y / scale, 12), return_counts=True)
+    if values.size > 1 and counts.max() >= y.size - 1:
+        out.append(
+            f"all but one of the {y.size} values are equal ({int(counts.max())} × "
+            f"{float(values[np.argmax(counts)]) * scale:.4g}): F is 1 by construction"
+        )
+    return out
 
 
 def _nan() -> float:
@@ -491,6 +519,17 @@ def mauchly(blocks: Sequence[np.ndarray], factor: str = "within") -> Sphericity:
             f"{NOT_COMPUTABLE}: no within-subject variance (every subject has the same "
             "profile up to a constant)",
         )  # fmt: skip
+    eig = np.linalg.eigvalsh((m + m.T) / 2)
+    rank = int(np.sum(eig > _SINGULAR_RTOL * float(eig.max())))
+    if rank < p:
+        # W = det M / (tr M / p)^p is 0 (or rounding noise) and its χ² infinite: a
+        # p-value of 1e-19 from that says only that the data are degenerate
+        return Sphericity(
+            factor, nan, nan, nan, nan, nan, nan, nan, nan, p, nu,
+            f"{NOT_COMPUTABLE}: the covariance of the {p} contrasts is singular (rank "
+            f"{rank}): the data are degenerate (constant levels, or the variation of too "
+            "few subjects); no sphericity test or correction",
+        )  # fmt: skip
     eps_gg = min(1.0, tr**2 / (p * float(np.trace(m @ m))))
     denom = p * (nu - p * eps_gg)
     eps_hf = 1.0 if denom <= 0 else min(1.0, ((nu + 1) * p * eps_gg - 2) / denom)
@@ -645,6 +684,11 @@ def rm_anova(
     df1, df2 = k - 1, (n - 1) * (k - 1)
     scale = float(np.sum(y**2))
     f_val, p_val, note = _f_test(ss_b, df1, ss_bs, df2, scale)
+    degenerate = degenerate_data(y, wide.levels, within)
+    one_cell = any("F is 1 by construction" in d for d in degenerate)
+    if one_cell and np.isfinite(f_val):
+        f_val, p_val = _nan(), _nan()
+        note = f"{NOT_COMPUTABLE}: degenerate data ({degenerate[-1]})"
     if np.isfinite(f_val):
         # The reported F-test is statsmodels'; the SS above feed the effect sizes and
         # corrections (the tests check that both agree).
@@ -668,6 +712,7 @@ def rm_anova(
         note=note, **_corrected(f_val, df1, df2, sph),
     )  # fmt: skip
     messages = list(wide.messages)
+    messages.extend(f"degenerate data: {d}" for d in degenerate)
     if sph.note:
         messages.append(f"sphericity: {sph.note}")
     return RMAnovaResult(
@@ -779,6 +824,11 @@ def mixed_anova(
         messages.append(
             f"unequal group sizes {dict(zip(map(str, wide.groups), n_j.tolist(), strict=True))}: "
             f"{between} is tested on weighted means (Type I/II sums of squares)"
+        )
+    for grp, block in zip(wide.groups, wide.blocks, strict=True):
+        messages.extend(
+            f"degenerate data ({between} {grp}): {d}"
+            for d in degenerate_data(block, wide.levels, within)
         )
     if sph.note:
         messages.append(f"sphericity: {sph.note}")

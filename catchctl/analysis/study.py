@@ -438,6 +438,9 @@ def analyse(results: Sequence[RunRecord | SkippedLog], times: Sequence[float]) -
                 part, dv, within="t_s", subject="trial", subject_label=f"trial ({label})"
             )
             study.posthoc[label][dv] = posthoc_paired(part, dv, within="t_s", subject="trial")
+            for m in study.anova[label][dv].messages:
+                if m.startswith("degenerate data") or "singular" in m:
+                    notes.append(f"{label}, {_DV_WORDS[dv]}: {m}")
     if any(len(g.runs) > MAX_TRACES_PER_GROUP for g in groups.values()):
         notes.append(
             f"the trace figures draw the first {MAX_TRACES_PER_GROUP} trials of each group; "

@@ -86,6 +86,9 @@ def _fmt_cell(mean: float, sd: float, decimals: int) -> str:
         return "–"
     if not np.isfinite(sd):
         return f"{mean:.{decimals}f}"
+    if sd == 0:
+        # every trial gave the same value: say so rather than print a plain ± 0.00
+        return f"{mean:.{decimals}f} (no variance)"
     return f"{mean:.{decimals}f} ± {sd:.{decimals}f}"
 
 
