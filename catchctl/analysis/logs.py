@@ -162,6 +162,8 @@ class RunRecord:
         the samples hold the metrics against the truth too; a rig's log does not.
     fingertip : dict or None
         The simulated fingertip's preset as recorded (None for a rig or an old log).
+    n_taxels : int
+        Taxels of the station's fingertip (0 when the log does not say).
     """
 
     path: Path
@@ -178,6 +180,7 @@ class RunRecord:
     notes: list[str] = field(default_factory=list)
     has_truth: bool = False
     fingertip: dict[str, Any] | None = None
+    n_taxels: int = 0
 
     @property
     def stopped(self) -> bool:
@@ -625,6 +628,7 @@ def read_run(
     record.has_truth = bool(samples) and any("fte_true_n" in s for s in samples)
     tip = run.get("fingertip")
     record.fingertip = tip if isinstance(tip, dict) else None
+    record.n_taxels = int(((log.station or {}).get("taxels") or {}).get("count") or 0)
     return record
 
 

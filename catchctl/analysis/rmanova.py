@@ -76,9 +76,10 @@ def degenerate_data(y: np.ndarray, levels: Sequence[Hashable], within: str) -> l
         return out
     scale = max(float(np.max(np.abs(y))), np.finfo(float).tiny)
     const = [lv for j, lv in enumerate(levels) if np.ptp(y[:, j]) <= 1e-12 * scale]
-    if const and len(const) < y.shape[1]:
+    if const:
         vals = ", ".join(f"{_plain(lv)}" for lv in const)
-        out.append(f"zero variance: every subject has the same value at {within} = {vals}")
+        where = f"every {within}" if len(const) == y.shape[1] else f"{within} = {vals}"
+        out.append(f"zero variance: every subject has the same value at {where}")
     values, counts = np.unique(np.round(y / scale, 12), return_counts=True)
     if values.size > 1 and counts.max() >= y.size - 1:
         out.append(

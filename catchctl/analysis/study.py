@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from catchctl.analysis.explain import why_paragraph
 from catchctl.analysis.logs import (
     Condition,
     RunRecord,
@@ -182,6 +183,8 @@ class Study:
     posthoc: dict[str, dict[str, PosthocResult]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     trial_rule: str = ""
+    why: str = ""
+    """One paragraph: why the numbers differ from the paper's, computed from the runs."""
 
     @property
     def runs(self) -> list[RunRecord]:
@@ -418,6 +421,12 @@ def analyse(results: Sequence[RunRecord | SkippedLog], times: Sequence[float]) -
     if not groups:
         return study
     study.table = table2(df, times=ts, paper=_paper_for(groups))
+    study.why = why_paragraph(
+        df,
+        {label: g.runs[0].fingertip for label, g in groups.items()},
+        max((r.n_taxels for g in groups.values() for r in g.runs), default=0),
+        load_paper_table2(),
+    )
     notes.extend(_missing_notes(df, groups))
     sizes = {label: len(g.runs) for label, g in groups.items()}
     if len(set(sizes.values())) > 1:
@@ -516,6 +525,7 @@ def study_dict(study: Study, files: Sequence[Path] = ()) -> dict[str, Any]:
         "subject": SUBJECT,
         "within": "sample time t_s",
         "trial_rule": study.trial_rule,
+        "why_differ_from_paper": study.why,
         "groups": {
             label: {
                 "material": g.material,
@@ -617,6 +627,8 @@ def report_markdown(study: Study) -> str:
         "parts below in their own units. Mean ± sd (ddof = 1) over trials.",
         "",
         study.table.to_markdown(),
+        study.why,
+        "",
         "## Statistics",
         "",
         f"- **Subject**: the {SUBJECT}. **Within factor**: the sample time. Trial numbers: "
@@ -718,7 +730,7 @@ def write_outputs(
     study.table.to_csv(d / "table2.csv")
     files = [
         d / "table2.csv",
-        study.table.write_markdown(d / "table2.md"),
+        atomic_write_text(d / "table2.md", study.table.to_markdown() + "\n" + study.why + "\n"),
         atomic_write_text(
             d / "metrics.csv", study.metrics.to_csv(index=False, float_format="%.17g")
         ),

@@ -86,7 +86,7 @@ def _fmt_cell(mean: float, sd: float, decimals: int) -> str:
         return "–"
     if not np.isfinite(sd):
         return f"{mean:.{decimals}f}"
-    if sd == 0:
+    if sd <= 1e-9 * max(abs(mean), 1.0):
         # every trial gave the same value: say so rather than print a plain ± 0.00
         return f"{mean:.{decimals}f} (no variance)"
     return f"{mean:.{decimals}f} ± {sd:.{decimals}f}"

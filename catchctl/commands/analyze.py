@@ -79,6 +79,9 @@ def analyze_cmd(
     )
     typer.echo("")
     typer.echo(study.table.to_markdown())
+    if study.why:
+        typer.echo(study.why)
+        typer.echo("")
     for label, per in study.anova.items():
         for res in per.values():
             typer.echo(f"[{label}] {res.summary()}")
