@@ -166,4 +166,5 @@ def plot_contact_area(
 
     Same form as :func:`plot_force_traces`, with areas in mm².
     """
-    return _plot_traces(areas, target, path, "contact area (mm²)", sample_times, dpi)
+    label = "hull_area_mm2: hull of activated taxels (mm²)"
+    return _plot_traces(areas, target, path, label, sample_times, dpi)

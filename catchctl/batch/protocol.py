@@ -320,6 +320,7 @@ def _runs(
                     "template": s["template"],
                     "gains": s["gains"],
                     "noise_n": s["noise_n"],
+                    "fingertip": s["fingertip"],
                     "sample_times_s": list(s["sample_times_s"]),
                 }
                 add(

@@ -116,6 +116,16 @@ def _distinct(xs: Sequence[Any]) -> bool:
     return len(xs) > 0 and len(set(xs)) == len(xs)
 
 
+def _fingertip_ok(text: str) -> bool:
+    from catchctl.sensing.presets import load_fingertip
+
+    try:
+        load_fingertip(text)
+    except InputError:
+        return False
+    return True
+
+
 def _template_ok(text: str) -> bool:
     try:
         parse_template(text)
@@ -160,7 +170,15 @@ PRESS_FIELDS: dict[str, Field] = {
         0.005,
         "a number >= 0 (N)",
         check=_non_negative,
-        doc="Simulated taxel force noise sd, N (device sim).",
+        doc="Simulated taxel force noise sd, N (device sim); overrides the fingertip "
+        "preset's white noise.",
+    ),
+    "fingertip": Field(
+        "str",
+        "white-noise",
+        "a fingertip preset name (ideal, white-noise, px6ax-realistic, …) or preset file",
+        check=_fingertip_ok,
+        doc="Simulated fingertip preset (device sim); docs/sensing.md.",
     ),
     "sample_times_s": Field(
         "numbers",

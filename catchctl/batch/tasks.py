@@ -80,6 +80,8 @@ def _press(spec: dict[str, Any], out: Path) -> dict[str, Any]:
         "out": out,
         "run_id": spec["run_id"],
         "noise_n": p["noise_n"],
+        # plans written before fingertip presets have no "fingertip": the former sensor
+        "fingertip": p.get("fingertip", "white-noise"),
         "sample_times_s": tuple(p["sample_times_s"]),
         "material_files": tuple(Path(f) for f in files.get("material_files") or ()),
         "progress": False,
