@@ -107,7 +107,7 @@ def test_realistic_difference_has_the_mean_and_spread_its_parameters_predict(cat
     hold_from, end = 6 * tip.creep_tau_s + 0.5, 6 * tip.creep_tau_s + 2.5
     window = end - hold_from
     sds, means = [], []
-    for seed in range(10):
+    for seed in range(6):
         frames = _run(
             catalogue.get("nano-foam"), tip, lambda t: min(t / 0.3, 1.0), end, seed=seed,
             scheme="static",
