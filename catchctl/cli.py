@@ -121,7 +121,13 @@ def simulate_cmd(
     ] = "sphere:13",
     every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
-    noise_n: Annotated[float, typer.Option("--noise-n", help="Taxel force noise sd, N.")] = 0.0,
+    noise_n: Annotated[
+        float | None, typer.Option("--noise-n", help="Taxel force noise sd, N [default: 0].")
+    ] = None,
+    fingertip: Annotated[
+        str | None,
+        typer.Option(help="Fingertip preset (ideal, white-noise, px6ax-realistic, …) or file."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     material_file: MaterialFiles = None,
     reading: Annotated[
@@ -151,6 +157,7 @@ def simulate_cmd(
         material_files=material_file or [],
         progress=sys.stderr.isatty() and not as_json,
         reading=reading,
+        fingertip=fingertip,
     )
     table = result.table(every)
     if as_json:
@@ -196,8 +203,12 @@ def press_cmd(
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results"),
     run_id: Annotated[str | None, typer.Option("--run-id", help="Name of the run folder.")] = None,
     noise_n: Annotated[
-        float, typer.Option("--noise-n", help="Simulated taxel force noise sd, N.")
-    ] = 0.005,
+        float | None,
+        typer.Option("--noise-n", help="Simulated taxel force noise sd, N [default: preset's]."),
+    ] = None,
+    fingertip: Annotated[
+        str, typer.Option(help="Simulated fingertip: preset name or preset .toml file.")
+    ] = "white-noise",
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     material_file: MaterialFiles = None,
 ) -> None:
@@ -220,6 +231,7 @@ def press_cmd(
         out=out,
         run_id=run_id,
         noise_n=noise_n,
+        fingertip=fingertip,
         material_files=tuple(material_file or ()),
         station_file=station,
         replay=replay,
@@ -239,15 +251,23 @@ def press_cmd(
         )
         typer.echo(
             f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
+            f" {'FTE_true N':>10} {'CDE_true':>8}"
         )
         for row in s["samples"]:
             if not row["available"]:
                 typer.echo(f"{row['t_s']:>6g}   (not reached)")
                 continue
+            true = ""
+            if "fte_true_n" in row:
+                true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
             typer.echo(
                 f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
-                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}"
+                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
             )
+        typer.echo(
+            "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
+            f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
+        )
         typer.echo(f"log, report and summary: {result.run_dir}")
     if result.outcome.stop_reason:
         typer.echo(f"catchctl: run stopped: {result.outcome.stop_reason}", err=True)
