@@ -165,6 +165,7 @@ def simulate_cmd(
         return
     typer.echo(result.header())
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    typer.echo(result.summary())
 
 
 @app.command("press")

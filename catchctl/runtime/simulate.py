@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from catchctl.analysis.ramp_hold import RampHoldFit, fit_ramp_hold
 from catchctl.devices.protocol import DepthCommand, ForceCommand
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
@@ -33,6 +34,49 @@ class SimulationResult:
     run: OpenLoopRun
     template: str
     fingertip: str = "custom"
+    ramp_s: float = 1.0
+
+    def fit(self) -> RampHoldFit | None:
+        """The SLS fitted to the held part (force under a held depth, depth under a held
+        force; the plant's true force where the frames carry it); None if too short."""
+        df = self.run.to_pandas()
+        if self.mode == "indent":
+            column = "true_force_n" if "true_force_n" in df else "force_n"
+        else:
+            column = "depth_mm"
+        try:
+            return fit_ramp_hold(df["t_s"].to_numpy(), df[column].to_numpy(), self.ramp_s)
+        except ValueError:
+            return None
+
+    def summary(self) -> str:
+        """Peak, relaxed value and the fitted SLS beside the material's stated values."""
+        fit = self.fit()
+        if fit is None:
+            return "# the hold is too short to fit a relaxation"
+        mech = self.material.mechanics
+        if self.mode == "indent":
+            stated = (
+                f" (stated: τ = {mech.relaxation_time_s:.3g} s, E∞/E0 = {mech.relaxed_ratio:.3g})"
+                if mech is not None
+                else ""
+            )
+            return (
+                f"# held depth: peak {fit.peak:.4g} N, end {fit.end:.4g} N; SLS fit: relaxation "
+                f"time {fit.tau_s:.3g} s, E∞/E0 {fit.ratio:.3g}{stated}; reading "
+                f"{self.material.reading}"
+            )
+        stated = (
+            f" (stated: {mech.relaxation_time_s / mech.relaxed_ratio:.3g} s, "
+            f"{mech.relaxed_ratio:.3g})"
+            if mech is not None
+            else ""
+        )
+        return (
+            f"# held force: depth {fit.peak:.4g} mm after the ramp, {fit.end:.4g} mm at the end; "
+            f"SLS fit: retardation time {fit.tau_s:.3g} s, instantaneous/final compliance "
+            f"{1 / fit.ratio:.3g}{stated}; reading {self.material.reading}"
+        )
 
     def table(self, every_s: float) -> pd.DataFrame:
         """Frames decimated to one row every ``every_s`` seconds."""
@@ -62,6 +106,8 @@ class SimulationResult:
             "level": self.level,
             "template": self.template,
             "fingertip": self.fingertip,
+            "reading": self.material.reading,
+            "fit": None if (fit := self.fit()) is None else {**fit.__dict__, "ratio": fit.ratio},
             "units": UNITS,
             "rows": self.table(every_s).to_dict(orient="records"),
         }
@@ -142,5 +188,5 @@ def simulate(
     else:
         run = run_open_loop(station, program, duration_s)
     return SimulationResult(
-        mat, mode, level, run, shape.describe(), "custom" if tip is None else tip.name
+        mat, mode, level, run, shape.describe(), "custom" if tip is None else tip.name, ramp_s
     )
