@@ -16,7 +16,14 @@ import typer
 
 from catchctl import __version__
 from catchctl.commands.common import user_errors
-from catchctl.errors import CatchctlError
+from catchctl.commands.help import command_kwargs
+from catchctl.errors import (
+    EXIT_INTERRUPTED,
+    CatchctlError,
+    DeviceError,
+    SafetyStop,
+    signal_exit_code,
+)
 
 __all__ = ["app", "main", "user_errors"]
 
@@ -34,6 +41,7 @@ MaterialFiles = Annotated[
     typer.Option(
         "--material-file",
         help="Extra material TOML file(s); their materials join the library.",
+        metavar="FILE",
     ),
 ]
 
@@ -53,7 +61,7 @@ def _root(
     """Experiment runner for compliant robotic pressing of viscoelastic objects."""
 
 
-@app.command("materials")
+@app.command("materials", **command_kwargs("catchctl materials", "catchctl materials --json"))
 @user_errors
 def materials_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
@@ -103,7 +111,13 @@ def _units() -> dict[str, str]:
     return UNITS
 
 
-@app.command("simulate")
+@app.command(
+    "simulate",
+    **command_kwargs(
+        "catchctl simulate --material foam --indent-mm 2 --duration 5",
+        "catchctl simulate --material silicone-40a --force-n 8 --duration 10 --json",
+    ),
+)
 @user_errors
 def simulate_cmd(
     material: Annotated[str, typer.Option(help="Material name, alias or TOML file.")],
@@ -130,8 +144,11 @@ def simulate_cmd(
     With --indent-mm the fingertip ramps to the depth and holds it: the force relaxes.
     With --force-n the force ramps and holds: the indentation creeps.
     """
+    from catchctl.runtime.checks import SEED_MAX, check_float, check_int
     from catchctl.runtime.simulate import simulate
 
+    check_float("--every", every, 0.0, 3600.0, lo_open=True, unit="s")
+    check_int("--seed", seed, 0, SEED_MAX)
     result = simulate(
         material=material,
         duration_s=duration,
@@ -142,7 +159,7 @@ def simulate_cmd(
         seed=seed,
         noise_n=noise_n,
         material_files=material_file or [],
-        progress=sys.stderr.isatty() and not as_json,
+        progress=not as_json,
     )
     table = result.table(every)
     if as_json:
@@ -152,53 +169,98 @@ def simulate_cmd(
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
 
 
-@app.command("press")
+@app.command(
+    "press",
+    **command_kwargs(
+        "catchctl press --material foam",
+        "catchctl press --material foam --calibration results/calibration-nano-foam.toml "
+        "--target-force 6 --run-id foam-6n",
+    ),
+)
 @user_errors
 def press_cmd(
     material: Annotated[
         str | None,
         typer.Option(
-            help="Material name, alias (foam = nano-foam) or TOML file "
-            "[default: nano-foam; a replay's own material]."
+            help="Material name, alias (foam = nano-foam) or TOML file; a replay's own "
+            "material with --device replay.",
+            show_default="nano-foam",
+            metavar="NAME",
         ),
     ] = None,
     target_force: Annotated[
         float | None,
-        typer.Option("--target-force", help="Target resultant force, N (default: the material's)."),
+        typer.Option(
+            "--target-force",
+            help="Target resultant force, N; at most the material's maximum force.",
+            show_default="the material's target force",
+            metavar="N",
+        ),
     ] = None,
     profile: Annotated[
-        str, typer.Option(help="Target force profile: step, ramp or sine.")
+        str, typer.Option(help="Target force profile: step, ramp or sine.", metavar="KIND")
     ] = "step",
-    duration: Annotated[float, typer.Option(help="Duration, s.")] = 17.0,
+    duration: Annotated[
+        float, typer.Option(help="Duration, s (0 < S <= 3600).", metavar="S")
+    ] = 17.0,
     template: Annotated[
-        str, typer.Option(help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).")
+        str,
+        typer.Option(help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).", metavar="SHAPE"),
     ] = "sphere:13",
     gains: Annotated[
-        str, typer.Option(help="Admittance gains λ1,λ2 (λ1 > 0, 0 < λ2 < 1).")
+        str, typer.Option(help="Admittance gains λ1,λ2 (λ1 > 0, 0 < λ2 < 1).", metavar="L1,L2")
     ] = "0.2,0.5",
     calibration: Annotated[
-        Path | None, typer.Option(help="Calibration file from catchctl calibrate (θ̂).")
+        Path | None,
+        typer.Option(
+            help="Calibration file from catchctl calibrate (θ̂).",
+            show_default="θ from the material library",
+            metavar="FILE",
+        ),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated sensor noise.")] = 0,
-    device: Annotated[str, typer.Option(help="sim (built-in plant), hardware or replay.")] = "sim",
+    seed: Annotated[
+        int, typer.Option(help="Seed of the simulated sensor noise (0 to 4294967295).", metavar="N")
+    ] = 0,
+    device: Annotated[
+        str, typer.Option(help="sim (built-in plant), hardware or replay.", metavar="DEVICE")
+    ] = "sim",
     station: Annotated[
-        Path | None, typer.Option(help="Station file for --device hardware.")
+        Path | None,
+        typer.Option(help="Station file, needed by --device hardware.", metavar="FILE"),
     ] = None,
-    replay: Annotated[Path | None, typer.Option(help="run.mcap for --device replay.")] = None,
-    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results"),
-    run_id: Annotated[str | None, typer.Option("--run-id", help="Name of the run folder.")] = None,
+    replay: Annotated[
+        Path | None, typer.Option(help="run.mcap, needed by --device replay.", metavar="FILE")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Results folder.", metavar="DIR")] = Path("results"),
+    run_id: Annotated[
+        str | None,
+        typer.Option(
+            "--run-id",
+            help="Name of the run folder inside --out (one folder name, no path).",
+            show_default="press-MATERIAL-UTC-TIME-sSEED",
+            metavar="NAME",
+        ),
+    ] = None,
     noise_n: Annotated[
-        float, typer.Option("--noise-n", help="Simulated taxel force noise sd, N.")
+        float,
+        typer.Option("--noise-n", help="Simulated taxel force noise sd, N (0 to 10).", metavar="N"),
     ] = 0.005,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     material_file: MaterialFiles = None,
 ) -> None:
     """Press with the dual-loop controller; log to MCAP; report FTE and CDE.
 
-    Writes OUT/RUN-ID/ with run.mcap, report.png and summary.json.
+    Writes OUT/RUN-ID/ with run.mcap, report.png and summary.json. Ctrl-C, SIGTERM and
+    SIGHUP retract, close the log and write the summary (exit 130, 143, 129).
     """
-    from catchctl.runtime.press import PressConfig, run_press
+    from catchctl.runtime.press import DEFAULT_MATERIAL, PressConfig, run_press
+    from catchctl.runtime.signals import terminate_like_interrupt
 
+    if material is None and not as_json:
+        if device == "replay":
+            typer.echo("material: the replayed log's (choose with --material)")
+        else:
+            typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
     cfg = PressConfig(
         material=material,
         target_force_n=target_force,
@@ -215,10 +277,11 @@ def press_cmd(
         material_files=tuple(material_file or ()),
         station_file=station,
         replay=replay,
-        progress=sys.stderr.isatty(),
+        progress=True,
         command_line=tuple(sys.argv),
     )
-    result = run_press(cfg)
+    with terminate_like_interrupt():
+        result = run_press(cfg)
     for w in result.warnings:
         typer.echo(f"catchctl: warning: {w}", err=True)
     s = result.summary
@@ -241,20 +304,38 @@ def press_cmd(
                 f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}"
             )
         typer.echo(f"log, report and summary: {result.run_dir}")
-    if result.outcome.stop_reason:
-        typer.echo(f"catchctl: run stopped: {result.outcome.stop_reason}", err=True)
-        raise typer.Exit(130 if result.outcome.interrupted else 6)
+    outcome = result.outcome
+    if outcome.stop_reason:
+        typer.echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)
+        if outcome.signal is not None:
+            raise typer.Exit(signal_exit_code(outcome.signal))
+        raise typer.Exit(EXIT_INTERRUPTED if outcome.interrupted else SafetyStop.exit_code)
 
 
 devices_app = typer.Typer(help="Check the devices of a station.", no_args_is_help=True)
 app.add_typer(devices_app, name="devices")
 
 
-@devices_app.command("check")
+@devices_app.command(
+    "check",
+    **command_kwargs(
+        "catchctl devices check --station station.toml",
+        "catchctl devices check --station station.toml --frames 120 --move",
+    ),
+)
 @user_errors
 def devices_check_cmd(
-    station: Annotated[Path, typer.Option(help="Station file (ports, arm address, limits).")],
-    frames: Annotated[int, typer.Option(help="Tactile frames to read.")] = 60,
+    station: Annotated[
+        Path,
+        typer.Option(
+            help="Station file (ports, arm address, limits); see docs/station.example.toml.",
+            metavar="FILE",
+            show_default=False,
+        ),
+    ],
+    frames: Annotated[
+        int, typer.Option(help="Tactile frames to read (1 to 100000).", metavar="N")
+    ] = 60,
     move: Annotated[
         bool, typer.Option("--move", help="Also move the arm (a short approach and retract).")
     ] = False,
@@ -262,24 +343,29 @@ def devices_check_cmd(
     """Connect, read a few frames, report rates and health; move nothing unless --move."""
     from catchctl.devices.hardware import check_station, require_hardware_sdks
     from catchctl.devices.station_config import load_station_config
+    from catchctl.runtime.checks import check_int
 
+    check_int("--frames", frames, 1, 100_000)
     config = load_station_config(station)
-    require_hardware_sdks()
+    require_hardware_sdks("devices check")
     report = check_station(config, frames, move)
     typer.echo(report.render())
     if not report.ok:
-        raise typer.Exit(5)
+        raise typer.Exit(DeviceError.exit_code)
 
 
 def _register_commands() -> None:
     """Commands that live in :mod:`catchctl.commands` (imported lazily inside each)."""
+    from catchctl.commands.analyze import EXAMPLES as ANALYZE
     from catchctl.commands.analyze import analyze_cmd
+    from catchctl.commands.batch import EXAMPLES as BATCH
     from catchctl.commands.batch import batch_cmd
+    from catchctl.commands.calibrate import EXAMPLES as CALIBRATE
     from catchctl.commands.calibrate import calibrate_cmd
 
-    app.command("calibrate")(calibrate_cmd)
-    app.command("analyze")(analyze_cmd)
-    app.command("batch")(batch_cmd)
+    app.command("calibrate", **command_kwargs(*CALIBRATE))(calibrate_cmd)
+    app.command("analyze", **command_kwargs(*ANALYZE))(analyze_cmd)
+    app.command("batch", **command_kwargs(*BATCH))(batch_cmd)
 
 
 _register_commands()

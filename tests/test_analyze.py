@@ -76,9 +76,10 @@ def study(tmp_path_factory):
                             out=main, run_id=f"{material}-s{seed}")
             )  # fmt: skip
             runs[(material, seed)] = res.run_dir
-    # nano-foam's maximum force is 15 N: the guard stops a press aiming at 40 N
+    # nano-foam's maximum force is 15 N: a step aimed at exactly 15 N overshoots it by a
+    # few hundredths of a newton and the guard stops the press
     stopped = run_press(
-        PressConfig(material="nano-foam", target_force_n=40.0, duration_s=2.5,
+        PressConfig(material="nano-foam", target_force_n=15.0, duration_s=2.5,
                     sample_times_s=TIMES, seed=9, out=main, run_id="nano-foam-overload")
     )  # fmt: skip
     # a fourth nano-foam trial that ends before the second sample time
@@ -302,7 +303,8 @@ def test_traces_are_the_frames_at_10_hz(study):
 def test_no_usable_run_is_one_clear_error(study):
     result = _invoke(str(study.junk["not-mcap"].parent), "--out", str(study.root / "none"))
     assert result.exit_code == 2
-    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    # (timestamped progress lines, for a stderr that is not a terminal, aside)
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip() and not ln[:4].isdigit()]
     assert lines[0].startswith("skipped: ") and "not an MCAP file" in lines[0]
     assert len(lines) == 2 and "no completed press run" in lines[1]
     assert "Traceback" not in result.output + result.stderr

@@ -198,7 +198,7 @@ def test_a_failed_write_never_leaves_a_half_file(app, tmp_path, monkeypatch):
         (["--channel", "camera"], "--channel"),
         (["--program", "sawtooth"], "unknown program"),
         (["--material", "unobtainium"], "unknown material"),
-        (["--duration", "0.5"], "at least 1 s"),
+        (["--duration", "0.5"], "--duration must be a finite number in [1, 3600] s, got 0.5"),
     ],
 )
 def test_bad_options_fail_with_one_line(app, tmp_path, args, message):

@@ -29,7 +29,9 @@ def test_missing_hardware_extra_names_the_package(args, tmp_path):
     assert result.exit_code == 5
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1
-    assert "pip install 'catchctl[hardware]'" in lines[0] and "robotic-arm" in lines[0]
+    assert 'pip install -e ".[hardware]"' in lines[0] and "robotic-arm" in lines[0]
+    # devices check does not speak of an option it does not have
+    assert ("--device hardware" in lines[0]) == (args[0] == "press")
     assert not any(tmp_path.iterdir())
 
 

@@ -130,16 +130,17 @@ def test_missing_sdk_is_one_line_naming_the_extra(monkeypatch):
         require_hardware_sdks()
     msg = str(info.value)
     assert "\n" not in msg
-    assert msg.endswith("pip install 'catchctl[hardware]' (missing: robotic-arm)")
+    assert "(missing: robotic-arm)" in msg
+    assert 'pip install -e ".[hardware]" in a checkout' in msg
     with pytest.raises(
-        DeviceError, match=r"pip install 'catchctl\[hardware\]' \(missing: robotic-arm\)"
+        DeviceError, match=r"\(missing: robotic-arm\): pip install -e \"\.\[hardware\]\""
     ):
         load_sdk()
     # --device hardware: building the station says the same, before touching any port.
-    with pytest.raises(DeviceError, match=r"\(missing: robotic-arm\)$"):
+    with pytest.raises(DeviceError, match=r"\(missing: robotic-arm\)"):
         HardwareStation(make_station_config(), layout=make_layout(N))
     monkeypatch.setitem(sys.modules, "paxini_sdk", None)
-    with pytest.raises(DeviceError, match=r"\(missing: paxini-sdk, robotic-arm\)$"):
+    with pytest.raises(DeviceError, match=r"\(missing: paxini-sdk, robotic-arm\): pip install"):
         require_hardware_sdks()
 
 
@@ -424,7 +425,7 @@ def test_check_station_without_sdks_says_what_to_install(monkeypatch):
     monkeypatch.setattr(hardware.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(
         DeviceError,
-        match=r"pip install 'catchctl\[hardware\]' \(missing: paxini-sdk, robotic-arm\)",
+        match=r"\(missing: paxini-sdk, robotic-arm\): pip install -e \"\.\[hardware\]\"",
     ):
         check_station(make_station_config())
 

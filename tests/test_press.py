@@ -130,7 +130,17 @@ def test_gains_that_violate_passivity_are_refused_before_anything_moves(gains, t
     assert list(tmp_path.iterdir()) == []
 
 
-def test_target_beyond_the_maximum_force_stops_with_the_reason_in_the_log(tmp_path):
+def test_target_beyond_the_maximum_force_is_refused_before_anything_moves(tmp_path):
+    result = CliRunner().invoke(
+        app, ["press", "--material", "foam", "--target-force", "40", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 2, result.output
+    assert "(0, 15] N (the maximum force of nano-foam), got 40.0" in result.output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_target_at_the_maximum_force_stops_with_the_reason_in_the_log(tmp_path):
+    """A step aimed at the limit itself overshoots it a little: the guard stops the press."""
     result = CliRunner().invoke(
         app,
         [
@@ -138,7 +148,9 @@ def test_target_beyond_the_maximum_force_stops_with_the_reason_in_the_log(tmp_pa
             "--material",
             "foam",
             "--target-force",
-            "40",
+            "15",
+            "--duration",
+            "3",
             "--out",
             str(tmp_path),
             "--run-id",

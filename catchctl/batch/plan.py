@@ -143,14 +143,15 @@ class Plan:
         """Runs per kind."""
         return {k: sum(r.kind == k for r in self.runs) for k in KINDS}
 
-    def expected_wall_s(self, jobs: int = 1) -> float:
+    def expected_wall_s(self, jobs: int = 1, startup_s: float = 0.0) -> float:
         """Estimated wall time on ``jobs`` workers: the plan's runs list-scheduled in order.
 
         Each run starts on the first free worker once what it needs is finished, as the
-        runner does; run times are :attr:`RunSpec.expected_wall_s`.
+        runner does; run times are :attr:`RunSpec.expected_wall_s`; every worker first
+        spends ``startup_s`` starting (imports).
         """
         jobs = max(1, int(jobs))
-        free = [0.0] * jobs
+        free = [float(startup_s)] * jobs
         finish: dict[str, float] = {}
         for r in self.runs:
             ready = max((finish.get(n, 0.0) for n in r.needs), default=0.0)
@@ -159,8 +160,18 @@ class Plan:
             heapq.heappush(free, finish[r.run_id])
         return max(finish.values(), default=0.0)
 
-    def listing(self, jobs: int = 1, relative_to: Path | None = None) -> str:
-        """The dry-run listing: one line per run, then the totals."""
+    def listing(
+        self,
+        jobs: int = 1,
+        relative_to: Path | None = None,
+        startup_s: float = 0.0,
+        basis: str = "guessed from constants (docs/benchmarks.md)",
+    ) -> str:
+        """The dry-run listing: one line per run, then the totals.
+
+        ``startup_s`` is a worker's start-up time; ``basis`` says where the run times
+        come from.
+        """
         base = relative_to or Path.cwd()
 
         def where(p: Path) -> str:
@@ -186,8 +197,9 @@ class Plan:
         lines.append(
             f"total: {c['calibrate']} calibrations, {c['press']} presses, {c['analyze']} "
             f"analysis; {station:.0f} s of station time; expected wall time "
-            f"~{_clock(self.expected_wall_s(jobs))} on {jobs} worker{'s' if jobs > 1 else ''} "
-            f"(~{_clock(self.expected_wall_s(1))} on 1)"
+            f"~{_clock(self.expected_wall_s(jobs, startup_s))} on {jobs} "
+            f"worker{'s' if jobs > 1 else ''} (~{_clock(self.expected_wall_s(1, startup_s))} "
+            f"on 1); run times {basis}"
         )
         return "\n".join(lines)
 

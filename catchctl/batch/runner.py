@@ -46,12 +46,17 @@ from catchctl.batch.state import (
     move_aside,
 )
 from catchctl.batch.tasks import execute_run, worker_init
-from catchctl.errors import DeviceError, InputError
+from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
+from catchctl.runtime.checks import check_int
+from catchctl.runtime.outputs import check_output_dir
+from catchctl.runtime.run_loop import stamp
 
 __all__ = ["BatchResult", "default_jobs", "run_batch"]
 
 TERMINAL = ("done", "skipped", "failed", "blocked", "interrupted")
 COUNTED = (*TERMINAL, "pending")
+MAX_JOBS = 256
+"""Most local worker processes."""
 GRACE_S = 30.0
 """After Ctrl-C, how long running runs get to stop before their workers are killed."""
 _TICK_S = 0.5
@@ -105,9 +110,9 @@ class BatchResult:
     def exit_code(self) -> int:
         """0; 1 if a run failed or was blocked; 130 if interrupted."""
         if self.interrupted:
-            return 130
+            return EXIT_INTERRUPTED
         c = self.counts()
-        return 1 if c["failed"] or c["blocked"] else 0
+        return EXIT_FAILED_RUNS if c["failed"] or c["blocked"] else 0
 
     def summary(self) -> dict[str, Any]:
         """JSON-able summary (also stored in the state file)."""
@@ -264,7 +269,8 @@ class _Dask:
             from distributed import Client
         except ImportError:
             raise InputError(
-                "--scheduler needs dask and distributed: pip install 'catchctl[dask]'"
+                '--scheduler needs dask and distributed: pip install -e ".[dask]" in a '
+                "checkout (pip install 'catchctl[dask]' from a package index)"
             ) from None
         try:
             self._client = Client(address, timeout=10, set_as_default=False)
@@ -318,7 +324,8 @@ class _Progress:
 
     def __init__(self, total: int, live: bool, echo: Callable[[str], None]) -> None:
         self.total, self.finished = total, 0
-        self.echo = echo
+        # plain lines (a log file, CI) carry the time they were written
+        self.echo = lambda line: echo(f"{stamp()} {line}")
         self._bar = None
         self._tasks: dict[str, tuple[Any, float, float]] = {}
         if live:
@@ -498,10 +505,11 @@ def run_batch(
 
     if plan.device == "hardware" and (scheduler or (jobs or 1) > 1):
         raise InputError("a hardware protocol runs one run at a time: use --jobs 1, no --scheduler")
-    if jobs is not None and jobs < 1:
-        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if jobs is not None:
+        check_int("--jobs", jobs, 1, MAX_JOBS)
     if plan.device == "hardware":
         jobs = 1
+    check_output_dir(plan.out)
     with batch_lock(plan.out):
         status, _ = _classify(plan, resume)
         state = BatchState(plan, BatchState.read(plan.out) if resume else None)

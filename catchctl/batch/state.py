@@ -132,7 +132,13 @@ def move_aside(run_dir: Path) -> Path:
 
 @contextlib.contextmanager
 def batch_lock(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``out`` so that two batches never share a folder."""
+    """Hold an exclusive lock on ``out`` so that two batches never share a folder.
+
+    If the block fails and ``out`` was created here and holds nothing but the lock (e.g.
+    an unreachable Dask scheduler), the lock file and the folders made for it are removed:
+    a failed start leaves nothing behind.
+    """
+    made = _missing_parents(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / LOCK_FILE
     try:
@@ -140,15 +146,39 @@ def batch_lock(out: Path) -> Iterator[None]:
     except ImportError:  # not POSIX: no lock, as before
         yield
         return
-    with open(path, "a+") as fh:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise InputError(f"{out}: another batch is running in this folder") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    ok = False
+    try:
+        with open(path, "a+") as fh:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                raise InputError(f"{out}: another batch is running in this folder") from None
+            try:
+                yield
+                ok = True
+            finally:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    finally:
+        if not ok and made:
+            _remove_if_only_lock(out, made)
+
+
+def _missing_parents(out: Path) -> list[Path]:
+    """``out`` and its ancestors that do not exist yet, deepest first."""
+    missing = []
+    p = out.absolute()
+    while not p.exists() and p.parent != p:
+        missing.append(p)
+        p = p.parent
+    return missing
+
+
+def _remove_if_only_lock(out: Path, made: list[Path]) -> None:
+    with contextlib.suppress(OSError):
+        if [c.name for c in out.iterdir()] == [LOCK_FILE]:
+            (out / LOCK_FILE).unlink()
+        for d in made:  # deepest first; rmdir refuses a folder that is not empty
+            d.rmdir()
 
 
 def _now() -> str:

@@ -13,9 +13,13 @@ from typing import Annotated
 import typer
 
 from catchctl.commands.common import user_errors
-from catchctl.errors import InputError
 
-__all__ = ["analyze_cmd"]
+__all__ = ["EXAMPLES", "analyze_cmd"]
+
+EXAMPLES = (
+    "catchctl analyze results/",
+    "catchctl analyze results/table2 --at 5,17 --out results/table2-at-5-17 --json",
+)
 
 
 @user_errors
@@ -28,11 +32,11 @@ def analyze_cmd(
         ),
     ],
     at: Annotated[
-        str, typer.Option("--at", help="Sample times, s, comma-separated.")
+        str, typer.Option("--at", help="Sample times, s, comma-separated.", metavar="T1,T2,...")
     ] = "5,9,13,17",
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder. Default: <first PATH>/analysis/."),
+        typer.Option(help="Output folder.", show_default="PATH/analysis/", metavar="DIR"),
     ] = None,
     as_json: Annotated[
         bool,
@@ -43,7 +47,11 @@ def analyze_cmd(
     ] = False,
     workers: Annotated[
         int | None,
-        typer.Option(help="Processes reading logs (default min(4, CPUs)); 1: no extra process."),
+        typer.Option(
+            help="Processes reading logs, 1 to 64 (1: no extra process).",
+            show_default="min(4, CPUs)",
+            metavar="N",
+        ),
     ] = None,
 ) -> None:
     """Turn recorded press runs into FTE and CDE, Table II, RM-ANOVA and figures.
@@ -54,11 +62,19 @@ def analyze_cmd(
 
     Writes table2.csv/.md, metrics.csv, anova.csv, posthoc.csv, report.md and PNGs to --out.
     """
-    from catchctl.analysis.study import parse_times, run_study
+    from catchctl.analysis.study import default_out, parse_times, run_study
+    from catchctl.runtime.checks import check_int
+    from catchctl.runtime.outputs import check_output_dir
+    from catchctl.runtime.run_loop import stamp
 
     times = parse_times(at)
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}")
+    if workers is not None:
+        check_int("--workers", workers, 1, 64)
+    if all(p.exists() for p in paths):  # a missing PATH is reported by run_study
+        check_output_dir(out if out is not None else default_out(paths))
+    lines = not sys.stderr.isatty()
+    if lines:
+        typer.echo(f"{stamp()} analyze: reading the logs under {len(paths)} path(s)", err=True)
     study, out_dir, files = run_study(
         paths,
         times,
@@ -69,6 +85,8 @@ def analyze_cmd(
         progress=sys.stderr.isatty(),
         echo=lambda line: typer.echo(line, err=True),
     )
+    if lines:
+        typer.echo(f"{stamp()} analyze: wrote {len(files)} files to {out_dir}", err=True)
     if as_json:
         typer.echo((out_dir / "analysis.json").read_text(encoding="utf-8"), nl=False)
         return

@@ -15,7 +15,13 @@ import typer
 
 from catchctl.commands.common import user_errors
 
-__all__ = ["batch_cmd"]
+__all__ = ["EXAMPLES", "batch_cmd"]
+
+EXAMPLES = (
+    "catchctl batch protocols/table2.toml --dry-run",
+    "catchctl batch protocols/table2.toml",
+    "catchctl batch protocols/table2.toml --resume",
+)
 
 
 @user_errors
@@ -29,16 +35,27 @@ def batch_cmd(
     dry_run: Annotated[
         bool,
         typer.Option(
-            "--dry-run", help="Validate and list every run (seed, duration, folder); run nothing."
+            "--dry-run",
+            help="Validate and list every run (seed, duration, folder) with a wall-time "
+            "estimate measured on this machine; run nothing.",
         ),
     ] = False,
     jobs: Annotated[
         int | None,
-        typer.Option("--jobs", "-j", help="Local worker processes (default: the CPUs)."),
+        typer.Option(
+            "--jobs",
+            "-j",
+            help="Local worker processes, 1 to 256.",
+            show_default="the CPUs",
+            metavar="N",
+        ),
     ] = None,
     scheduler: Annotated[
         str | None,
-        typer.Option(help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (extra 'dask')."),
+        typer.Option(
+            help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (extra 'dask').",
+            metavar="ADDRESS",
+        ),
     ] = None,
     resume: Annotated[
         bool,
@@ -48,7 +65,8 @@ def batch_cmd(
         ),
     ] = False,
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default: the protocol's out).")
+        Path | None,
+        typer.Option(help="Output folder.", show_default="the protocol's out", metavar="DIR"),
     ] = None,
 ) -> None:
     """Run a protocol: calibrations, presses over materials, trials and conditions, analysis.
@@ -60,10 +78,23 @@ def batch_cmd(
     from catchctl.batch.protocol import load_protocol
     from catchctl.batch.runner import default_jobs, run_batch
     from catchctl.batch.state import check_run
+    from catchctl.runtime.checks import check_int
 
+    if jobs is not None:
+        check_int("--jobs", jobs, 1, 256)
     plan = load_protocol(protocol, out=out)
     if dry_run:
-        typer.echo(plan.listing(jobs or default_jobs()))
+        from catchctl.batch.estimate import measure_plan, with_measured_estimates
+
+        m = measure_plan(plan, echo=lambda line: typer.echo(line, err=True))
+        basis = "guessed from constants (docs/benchmarks.md)"
+        if m.per_s:
+            plan = with_measured_estimates(plan, m)
+            basis = (
+                f"measured on this machine just now (short runs of each kind and material, "
+                f"{m.probing_s:.0f} s)"
+            )
+        typer.echo(plan.listing(jobs or default_jobs(), startup_s=m.startup_s, basis=basis))
         complete = sum(check_run(r, plan.run_dir(r)).state == "complete" for r in plan.runs)
         if complete:
             typer.echo(f"{complete} of these runs are complete in {plan.out}: --resume skips them")

@@ -17,45 +17,67 @@ import typer
 from catchctl.commands.common import user_errors
 from catchctl.errors import CalibrationError
 
-__all__ = ["calibrate_cmd"]
+__all__ = ["EXAMPLES", "calibrate_cmd"]
 
 DEFAULT_MATERIAL = "nano-foam"
+EXAMPLES = (
+    "catchctl calibrate",
+    "catchctl calibrate --material foam --runs 2 --duration 6 --out results/",
+)
 
 
 @user_errors
 def calibrate_cmd(
     material: Annotated[
         str | None,
-        typer.Option(help=f"Material name, alias or TOML file [default: {DEFAULT_MATERIAL}]."),
+        typer.Option(
+            help="Material name, alias or TOML file.",
+            show_default=DEFAULT_MATERIAL,
+            metavar="NAME",
+        ),
     ] = None,
     runs: Annotated[
-        int, typer.Option(help="Excitation programs to run now (0: replayed data only).")
+        int,
+        typer.Option(
+            help="Excitation programs to run now, 0 to 100 (0: replayed data only).",
+            metavar="N",
+        ),
     ] = 3,
     replay: Annotated[
         list[Path] | None,
-        typer.Option(help="A recorded run.mcap to stack with the new runs (repeatable)."),
+        typer.Option(
+            help="A recorded run.mcap to stack with the new runs (repeatable).", metavar="FILE"
+        ),
     ] = None,
     program: Annotated[
         list[str] | None,
         typer.Option(
             help="Excitation kind(s), used in turn: constant, step, ramp, multisine, chirp "
-            "[default: multisine, chirp, step, ramp]."
+            "(repeatable).",
+            show_default="multisine, chirp, step, ramp",
+            metavar="KIND",
         ),
     ] = None,
-    device: Annotated[str, typer.Option(help="Station: sim (the built-in plant).")] = "sim",
-    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results"),
+    device: Annotated[
+        str, typer.Option(help="Station: sim (the built-in plant).", metavar="DEVICE")
+    ] = "sim",
+    out: Annotated[Path, typer.Option(help="Results folder.", metavar="DIR")] = Path("results"),
     calibration_file: Annotated[
         Path | None,
         typer.Option(
             "--calibration-file",
-            help="Where to write the calibration [default: OUT/calibration-MATERIAL.toml].",
+            help="Where to write the calibration; a calibration there already is kept "
+            "beside it, renamed with its time.",
+            show_default="OUT/calibration-MATERIAL.toml",
+            metavar="FILE",
         ),
     ] = None,
     channel: Annotated[
         str,
         typer.Option(
             help="field (full field: φ on every node), face (the contact face alone, what a "
-            "fingertip gives) or auto (field when every run has it)."
+            "fingertip gives) or auto (field when every run has it).",
+            metavar="CHANNEL",
         ),
     ] = "auto",
     force_source: Annotated[
@@ -64,23 +86,43 @@ def calibrate_cmd(
             "--force-source",
             help="Full field: force from the taxels (as on a rig) or from the field channel "
             "(simulator ground truth).",
+            metavar="SOURCE",
         ),
     ] = "taxels",
-    duration: Annotated[float, typer.Option(help="Length of each excitation, s.")] = 8.0,
+    duration: Annotated[
+        float, typer.Option(help="Length of each excitation, s (1 to 3600).", metavar="S")
+    ] = 8.0,
     frame_rate: Annotated[
-        float, typer.Option("--frame-rate", help="Simulated frame rate, Hz (≤ 1000).")
+        float,
+        typer.Option(
+            "--frame-rate", help="Simulated frame rate, Hz (0 < HZ <= 1000).", metavar="HZ"
+        ),
     ] = 60.0,
     noise_n: Annotated[
-        float, typer.Option("--noise-n", help="Simulated taxel force noise sd, N.")
+        float,
+        typer.Option("--noise-n", help="Simulated taxel force noise sd, N (0 to 10).", metavar="N"),
     ] = 0.005,
     displacement_noise: Annotated[
         float,
-        typer.Option("--displacement-noise", help="Simulated taxel displacement noise sd, mm."),
+        typer.Option(
+            "--displacement-noise",
+            help="Simulated taxel displacement noise sd, mm (0 to 10).",
+            metavar="MM",
+        ),
     ] = 0.0,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated noise and the steps.")] = 0,
+    seed: Annotated[
+        int,
+        typer.Option(
+            help="Seed of the simulated noise and the steps (0 to 4294967295).", metavar="N"
+        ),
+    ] = 0,
     rel_tol: Annotated[
         float,
-        typer.Option("--rel-tol", help="Largest relative 95 % half-width of a trusted θ̂."),
+        typer.Option(
+            "--rel-tol",
+            help="Largest relative 95 % half-width of a trusted θ̂ (0 < X <= 10).",
+            metavar="X",
+        ),
     ] = 0.1,
     force: Annotated[
         bool,
@@ -92,17 +134,27 @@ def calibrate_cmd(
     ] = False,
     sim_spacing: Annotated[
         float | None,
-        typer.Option("--sim-spacing", help="Simulator grid: lateral spacing, mm [default: 2]."),
+        typer.Option(
+            "--sim-spacing",
+            help="Simulator grid: lateral spacing, mm (0.5 to 20).",
+            show_default="2",
+            metavar="MM",
+        ),
     ] = None,
     sim_depth_cells: Annotated[
         int | None,
-        typer.Option("--sim-depth-cells", help="Simulator grid: depth cells [default: 12]."),
+        typer.Option(
+            "--sim-depth-cells",
+            help="Simulator grid: depth cells (2 to 200).",
+            show_default="12",
+            metavar="N",
+        ),
     ] = None,
     no_figure: Annotated[bool, typer.Option("--no-figure", help="Do not draw the PNG.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     material_file: Annotated[
         list[Path] | None,
-        typer.Option("--material-file", help="Extra material TOML file(s)."),
+        typer.Option("--material-file", help="Extra material TOML file(s).", metavar="FILE"),
     ] = None,
 ) -> None:
     """Run excitations, replay recorded runs, estimate θ online and by batch least squares.
@@ -112,9 +164,11 @@ def calibrate_cmd(
     OUT/CAL-ID/calibration.mcap and writes the calibration file that press --calibration
     reads. When the data do not determine θ it says which direction is unexcited and
     which excitation would fix it, writes no calibration file (unless --force) and exits
-    with code 4.
+    with code 4. Ctrl-C, SIGTERM and SIGHUP retract and close the log of the run in
+    progress and write no calibration file (exit 130, 143, 129).
     """
     from catchctl.runtime.calibrate import CalibrateConfig, calibrate
+    from catchctl.runtime.signals import terminate_like_interrupt
 
     name = material or DEFAULT_MATERIAL
     if material is None and not as_json:
@@ -139,11 +193,12 @@ def calibrate_cmd(
         figure=not no_figure,
         lateral_spacing_mm=sim_spacing,
         depth_cells=sim_depth_cells,
-        progress=sys.stderr.isatty(),
+        progress=True,
         material_files=tuple(material_file or ()),
         command_line=tuple(sys.argv),
     )
-    result = calibrate(cfg)
+    with terminate_like_interrupt():
+        result = calibrate(cfg)
     if as_json:
         typer.echo(json.dumps(result.summary(), indent=2, default=float))
     else:

@@ -50,6 +50,7 @@ from catchctl.errors import CatchctlError, DeviceError, InputError, SafetyStop
 
 __all__ = [
     "HARDWARE_SDKS",
+    "INSTALL_HARDWARE",
     "HardwareStation",
     "HealthReport",
     "check_station",
@@ -62,8 +63,18 @@ HARDWARE_SDKS: dict[str, str] = {"paxini_sdk": "paxini-sdk", "Robotic_Arm": "rob
 _FAULT_POLL_S = 0.005
 
 
-def require_hardware_sdks() -> None:
+INSTALL_HARDWARE = (
+    "pip install -e \".[hardware]\" in a checkout (pip install 'catchctl[hardware]' from a "
+    "package index)"
+)
+"""How to install the extra: a checkout is installed editable, so its extra is too."""
+
+
+def require_hardware_sdks(purpose: str = "--device hardware") -> None:
     """Check that the hardware SDKs are installed, without importing them.
+
+    ``purpose`` names what needs them in the message (``--device hardware``,
+    ``devices check``).
 
     Raises
     ------
@@ -80,8 +91,8 @@ def require_hardware_sdks() -> None:
             missing.append(package)
     if missing:
         raise DeviceError(
-            "--device hardware needs the hardware SDKs: "
-            f"pip install 'catchctl[hardware]' (missing: {', '.join(missing)})"
+            f"{purpose} needs the hardware SDKs (missing: {', '.join(missing)}): "
+            + INSTALL_HARDWARE
         )
 
 

@@ -149,8 +149,8 @@ def _import_sdk() -> Any:
         import paxini_sdk
     except ImportError:
         raise DeviceError(
-            "the Paxini SDK is not installed: "
-            "pip install 'catchctl[hardware]' (missing: paxini-sdk)"
+            'the Paxini SDK is not installed (missing: paxini-sdk): pip install -e ".[hardware]" '
+            "in a checkout (pip install 'catchctl[hardware]' from a package index)"
         ) from None
     return paxini_sdk
 

@@ -94,8 +94,9 @@ def load_sdk() -> Any:
         return importlib.import_module(SDK_MODULE)
     except ImportError:
         raise DeviceError(
-            "the Realman SDK is not installed: "
-            "pip install 'catchctl[hardware]' (missing: robotic-arm)"
+            "the Realman SDK is not installed (missing: robotic-arm): "
+            'pip install -e ".[hardware]" in a checkout '
+            "(pip install 'catchctl[hardware]' from a package index)"
         ) from None
     except OSError as exc:
         raise DeviceError(f"the Realman SDK could not load its native library: {exc}") from None

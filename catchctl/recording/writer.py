@@ -528,7 +528,7 @@ class RunRecorder:
         elif isinstance(exc, SafetyStop):
             reason = exc.reason
         elif isinstance(exc, KeyboardInterrupt):
-            reason = "interrupted (Ctrl-C)"
+            reason = f"interrupted ({getattr(exc, 'name', 'Ctrl-C')})"
         else:
             reason = f"error: {type(exc).__name__}: {exc}"
         self.close(reason)

@@ -37,7 +37,13 @@ from catchctl.devices.protocol import (
     TaxelLayout,
 )
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
-from catchctl.errors import CalibrationError, InputError, LogFormatError, MaterialError
+from catchctl.errors import (
+    CalibrationError,
+    InputError,
+    LogFormatError,
+    MaterialError,
+    OutputError,
+)
 from catchctl.identification.batch import (
     DEFAULT_BLOCK_S,
     BatchResult,
@@ -72,9 +78,18 @@ from catchctl.model.material import Material, Theta
 from catchctl.recording import schemas
 from catchctl.recording.reader import open_run
 from catchctl.recording.writer import RunRecorder
-from catchctl.runtime.calibration_file import CalibrationRecord, write_calibration
+from catchctl.runtime.calibration_file import (
+    CalibrationRecord,
+    keep_previous,
+    write_calibration,
+)
+from catchctl.runtime.checks import SEED_MAX, check_float, check_int
 from catchctl.runtime.files import atomic_write_bytes
 from catchctl.runtime.open_loop import CONTROL_DT_S
+from catchctl.runtime.outputs import check_output_dir
+from catchctl.runtime.plausible import check_material
+from catchctl.runtime.run_loop import ProgressLines
+from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded
 from catchctl.sensing.sensor_model import SensorModel
 
@@ -90,6 +105,8 @@ __all__ = [
 ]
 
 CHANNELS = ("auto", "field", "face")
+MAX_RUNS = 100
+"""Most excitation programs in one calibrate."""
 PARAM_NAMES = ("epsilon", "a1", "a2", "lambda")
 _FACE_START_FACTORS = np.array([2.0, 0.5, 2.0, 0.5])
 # relative Tikhonov weights of the two traction reconstructions (face_only.traction_inverse)
@@ -272,6 +289,8 @@ class CalibrationResult:
     log_path: Path | None
     figure_path: Path | None
     timings: dict[str, float]
+    previous_calibration: Path | None = None
+    """Where the calibration that was at :attr:`calibration_path` before is kept."""
 
     def report_lines(self) -> list[str]:
         """The printed report."""
@@ -328,6 +347,8 @@ class CalibrationResult:
         out.extend(self.verdict)
         if self.calibration_written:
             out.append(f"calibration file: {self.calibration_path}")
+            if self.previous_calibration is not None:
+                out.append(f"previous calibration kept as {self.previous_calibration}")
         elif self.calibration_path is not None:
             out.append(
                 f"no calibration file written (the existing one, if any, is unchanged): "
@@ -361,6 +382,9 @@ class CalibrationResult:
             "verdict": self.verdict,
             "runs": [r.describe() for r in self.runs],
             "calibration_file": str(self.calibration_path) if self.calibration_written else None,
+            "previous_calibration": None
+            if self.previous_calibration is None
+            else str(self.previous_calibration),
             "log": None if self.log_path is None else str(self.log_path),
             "figure": None if self.figure_path is None else str(self.figure_path),
         }
@@ -393,33 +417,38 @@ def _validate(cfg: CalibrateConfig) -> None:
             f"--device {cfg.device}: calibrate drives force programs, which only the "
             "simulator accepts in this version (use --device sim, or --runs 0 with --replay)"
         )
-    if cfg.runs < 0:
-        raise InputError(f"--runs must be >= 0, got {cfg.runs}")
+    check_int("--runs", cfg.runs, 0, MAX_RUNS)
     if cfg.runs == 0 and not cfg.replay:
         raise InputError("nothing to calibrate from: give --runs N >= 1 or --replay RUN.mcap")
     if cfg.channel not in CHANNELS:
         raise InputError(f"--channel must be one of {', '.join(CHANNELS)}, got {cfg.channel!r}")
     if cfg.force_source not in ("taxels", "field"):
         raise InputError(f"--force-source must be taxels or field, got {cfg.force_source!r}")
-    for name, v in (("--duration", cfg.duration_s), ("--frame-rate", cfg.frame_rate_hz)):
-        if not (math.isfinite(v) and v > 0):
-            raise InputError(f"{name} must be > 0, got {v!r}")
-    if cfg.duration_s < 1.0:
-        raise InputError(f"--duration must be at least 1 s, got {cfg.duration_s!r}")
-    if cfg.frame_rate_hz > 1.0 / CONTROL_DT_S:
-        raise InputError(f"--frame-rate cannot exceed the plant rate {1 / CONTROL_DT_S:g} Hz")
-    for name, v in (
-        ("--noise-n", cfg.noise_n),
-        ("--displacement-noise", cfg.displacement_noise_mm),
-        ("--quantum", cfg.quantum_n),
-    ):
-        if not (math.isfinite(v) and v >= 0):
-            raise InputError(f"{name} must be >= 0, got {v!r}")
-    if not (math.isfinite(cfg.rel_tol) and cfg.rel_tol > 0):
-        raise InputError(f"--rel-tol must be > 0, got {cfg.rel_tol!r}")
+    check_float("--duration", cfg.duration_s, 1.0, 3600.0, unit="s")
+    check_float(
+        "--frame-rate", cfg.frame_rate_hz, 0.0, 1.0 / CONTROL_DT_S, lo_open=True, unit="Hz",
+        why="the plant rate",
+    )  # fmt: skip
+    check_float("--noise-n", cfg.noise_n, 0.0, 10.0, unit="N")
+    check_float("--displacement-noise", cfg.displacement_noise_mm, 0.0, 10.0, unit="mm")
+    check_float("--quantum", cfg.quantum_n, 0.0, 10.0, unit="N")
+    check_float("--rel-tol", cfg.rel_tol, 0.0, 10.0, lo_open=True)
+    check_int("--seed", cfg.seed, 0, SEED_MAX)
+    if cfg.lateral_spacing_mm is not None:
+        check_float("--sim-spacing", cfg.lateral_spacing_mm, 0.5, 20.0, unit="mm")
+    if cfg.depth_cells is not None:
+        check_int("--sim-depth-cells", cfg.depth_cells, 2, 200)
     for k in cfg.programs:
         if k not in KINDS:
             raise InputError(f"unknown program {k!r}; use one of {', '.join(KINDS)}")
+
+
+def _check_outputs(cfg: CalibrateConfig, cal_path: Path) -> None:
+    """Can the results folder and the calibration file be written? Before anything runs."""
+    check_output_dir(cfg.out)
+    if cal_path.is_dir():
+        raise OutputError(f"--calibration-file {cal_path}: is a folder, not a file")
+    check_output_dir(cal_path.parent, option="--calibration-file")
 
 
 # ---- runs -------------------------------------------------------------------------------
@@ -550,12 +579,13 @@ def run_excitation(
 
 
 class _Progress:
-    """A rich progress bar on stderr (only when asked and stderr is a terminal)."""
+    """Progress on stderr: a rich bar on a terminal, else timestamped lines (when asked)."""
 
     def __init__(self, enabled: bool, total: float) -> None:
         import sys
 
         self._bar = None
+        self._lines: ProgressLines | None = None
         self._done = 0.0
         if enabled and sys.stderr.isatty():
             from rich.console import Console
@@ -564,11 +594,17 @@ class _Progress:
             self._bar = Progress(console=Console(stderr=True), transient=True)
             self._task = self._bar.add_task("calibrate", total=total)
             self._bar.start()
+        elif enabled:
+            self._lines = ProgressLines("calibrate", total, unit="s of excitation")
 
     def run(self, label: str) -> Callable[[float], None] | None:
+        base = self._done
+        if self._lines is not None:
+            lines = self._lines
+            lines.line(f"run {label}")
+            return lambda t: lines.update(base + t)
         if self._bar is None:
             return None
-        base = self._done
         self._bar.update(self._task, description=label)
 
         def update(t: float) -> None:
@@ -578,6 +614,11 @@ class _Progress:
 
     def finish_run(self, duration: float) -> None:
         self._done += duration
+
+    def note(self, text: str) -> None:
+        """A timestamped line (line mode only)."""
+        if self._lines is not None:
+            self._lines.line(text)
 
     def close(self) -> None:
         if self._bar is not None:
@@ -1021,6 +1062,13 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     _validate(cfg)
     t_start = time.perf_counter()
     material = resolve_material(cfg.material, cfg.material_files)
+    check_material(material)
+    cal_path = (
+        Path(cfg.calibration_file)
+        if cfg.calibration_file
+        else (Path(cfg.out) / f"calibration-{material.name}.toml")
+    )
+    _check_outputs(cfg, cal_path)
     replays = [load_replay(Path(p), material) for p in cfg.replay]
     channel = cfg.channel
     if channel == "field" and any(not r.has_field for r in replays):
@@ -1074,6 +1122,15 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
                         progress,
                     )
                 )
+        except KeyboardInterrupt as exc:
+            # the station has retracted and the run's log is closed (run_excitation,
+            # RunRecorder); say what is left, as the summary of an interrupted calibrate
+            exc.add_note(
+                f"calibrate interrupted during run {len(runs) + 1} of {cfg.runs}: the station "
+                f"retracted; {len(runs)} complete run log(s) and the interrupted one's (closed) "
+                f"are in {cfg.out}; no calibration file written ({cal_path} is unchanged)"
+            )
+            raise
         finally:
             progress.close()
         timings["runs_s"] = time.perf_counter() - t0
@@ -1084,11 +1141,6 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     trustworthy, verdict = _verdict(ident, cfg.rel_tol)
     true = next((r.true_theta for r in runs if r.true_theta), None)
     true_theta = None if true is None else np.array([float(true[k]) for k in PARAM_NAMES])
-    cal_path = (
-        Path(cfg.calibration_file)
-        if cfg.calibration_file
-        else (Path(cfg.out) / f"calibration-{material.name}.toml")
-    )
     cal_id = (
         f"calibrate-{material.name}-"
         + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
@@ -1161,7 +1213,10 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
             else dict(zip(PARAM_NAMES, ident.theta_online.tolist(), strict=True)),
             extra={"calibration_log": str(result.log_path), "verdict": verdict},
         )
-        write_calibration(cal_path, record)
+        # the previous calibration is kept, never silently replaced (calibration_file.py)
+        with deferred_signals():
+            result.previous_calibration = keep_previous(cal_path)
+            write_calibration(cal_path, record)
         result.calibration_written = True
     timings["total_s"] = time.perf_counter() - t_start
     return result

@@ -1,7 +1,10 @@
 """The calibration file that ``catchctl calibrate`` writes and ``press --calibration`` reads.
 
 TOML, written atomically (:mod:`catchctl.runtime.files`): a file is either the previous
-calibration or the complete new one. Layout (``schema = 1``)::
+calibration or the complete new one. A calibration is never silently overwritten
+(:func:`keep_previous`): the file already at the path is kept beside it as
+``<stem>.<its UTC modification time>.toml`` (hard-linked, so that the path never lacks a
+calibration) and ``calibrate`` says so. Layout (``schema = 1``)::
 
     kind = "catchctl.calibration"
     schema = 1
@@ -34,7 +37,11 @@ calibration or the complete new one. Layout (``schema = 1``)::
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import shutil
+import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,9 +52,17 @@ import tomli_w
 from catchctl.errors import InputError, MaterialError
 from catchctl.model.material import Theta
 from catchctl.runtime.files import atomic_write_text
+from catchctl.runtime.plausible import check_theta
 from catchctl.units import UNITS
 
-__all__ = ["KIND", "SCHEMA", "CalibrationRecord", "read_calibration", "write_calibration"]
+__all__ = [
+    "KIND",
+    "SCHEMA",
+    "CalibrationRecord",
+    "keep_previous",
+    "read_calibration",
+    "write_calibration",
+]
 
 KIND = "catchctl.calibration"
 SCHEMA = 1
@@ -155,6 +170,40 @@ def write_calibration(path: str | Path, record: CalibrationRecord) -> Path:
     return atomic_write_text(path, text)
 
 
+def keep_previous(path: str | Path) -> Path | None:
+    """Keep the file at ``path`` (if any) as ``<stem>.<UTC mtime>[-n]<suffix>`` beside it.
+
+    The copy is a hard link where the file system allows (a plain copy otherwise), so
+    ``path`` itself stays in place until the new calibration replaces it atomically.
+
+    Returns
+    -------
+    Path or None
+        The kept copy, or None when there was nothing at ``path``.
+    """
+    p = Path(path)
+    try:
+        mtime = p.stat().st_mtime
+    except FileNotFoundError:
+        return None
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(mtime))
+    for n in range(1000):
+        kept = p.with_name(f"{p.stem}.{stamp}{'' if n == 0 else f'-{n}'}{p.suffix}")
+        try:
+            os.link(p, kept)
+            return kept
+        except FileExistsError:
+            continue
+        except OSError:
+            # no hard links here: copy (exclusive create, so nothing is overwritten)
+            with contextlib.suppress(FileExistsError):
+                with open(p, "rb") as src, open(kept, "xb") as dst:
+                    shutil.copyfileobj(src, dst)
+                shutil.copystat(p, kept)
+                return kept
+    raise InputError(f"{p}: too many kept calibrations beside it; tidy the folder")
+
+
 def read_calibration(path: str | Path) -> CalibrationRecord:
     """Read a calibration file.
 
@@ -191,6 +240,7 @@ def read_text(text: str, source: str) -> CalibrationRecord:
         theta = Theta(*(float(raw[k]) for k in _NAMES))
     except (TypeError, ValueError, MaterialError) as exc:
         raise InputError(f"{source}: invalid [theta]: {exc}") from None
+    check_theta(theta, source, prefix="[theta] ")
     material = doc.get("material")
     if not isinstance(material, str) or not material:
         raise InputError(f"{source}: no material")

@@ -7,18 +7,15 @@ Writes ``<out>/<run-id>/`` with ``run.mcap`` (the ROS 2 MCAP log, the report att
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 import catchctl
-from catchctl.analysis.press_report import PressTrace, render_press_report
-from catchctl.analysis.run_metrics import sample_metrics
 from catchctl.control.gains import parse_gains
 from catchctl.control.press_controller import (
     ControlOutput,
@@ -27,21 +24,42 @@ from catchctl.control.press_controller import (
     force_profile,
 )
 from catchctl.devices.protocol import SensorFrame, TaxelLayout
-from catchctl.errors import InputError
+from catchctl.errors import InputError, OutputError
 from catchctl.materials import resolve_material
 from catchctl.model.material import Material, Theta
 from catchctl.model.templates import parse_template
 from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
+from catchctl.runtime.checks import SEED_MAX, check_float, check_int
 from catchctl.runtime.files import atomic_write_bytes, atomic_write_text
+from catchctl.runtime.outputs import check_output_dir, check_run_id
+from catchctl.runtime.plausible import check_material, check_theta
 from catchctl.runtime.run_loop import ProgressBar, RunOutcome, run_press_loop
+from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded, make_station, station_limits
 from catchctl.sensing.sensor_model import SensorModel
 from catchctl.units import UNITS
 
-__all__ = ["DEFAULT_GAINS", "PressConfig", "PressResult", "new_run_id", "run_press"]
+if TYPE_CHECKING:
+    from catchctl.analysis.press_report import PressTrace
+
+__all__ = [
+    "DEFAULT_GAINS",
+    "DEFAULT_MATERIAL",
+    "MAX_DURATION_S",
+    "MAX_NOISE_N",
+    "PressConfig",
+    "PressResult",
+    "new_run_id",
+    "run_press",
+]
 
 DEFAULT_GAINS = "0.2,0.5"
+DEFAULT_MATERIAL = "nano-foam"
+MAX_DURATION_S = 3600.0
+"""Longest press, s: an hour of station time (the paper's press is 17 s)."""
+MAX_NOISE_N = 10.0
+"""Largest simulated taxel noise sd, N (the fingertip's is 0.005 N)."""
 SAMPLE_TIMES_S = (5.0, 9.0, 13.0, 17.0)
 CONTROL_LOG_EVERY = 10
 """Controller topics are logged at 100 Hz (every 10th 1 kHz step)."""
@@ -142,6 +160,10 @@ class _Trace:
     def metrics(self, times: Sequence[float]) -> list[dict[str, Any]]:
         f = self.frames
         n = self.layout.count
+        # imported here, not at the top: a refused press never pays for matplotlib and
+        # scipy.spatial, so bad input is answered at once
+        from catchctl.analysis.run_metrics import sample_metrics
+
         return sample_metrics(
             frame_t=np.array([x.t for x in f]),
             force_n=np.array([x.resultant_force for x in f]),
@@ -158,6 +180,8 @@ class _Trace:
         )
 
     def arrays(self) -> PressTrace:
+        from catchctl.analysis.press_report import PressTrace
+
         f, c = self.frames, self.controls
         areas = self.layout.areas_mm2
         return PressTrace(
@@ -252,14 +276,40 @@ def _replayed_material(cfg: PressConfig) -> str | None:
 
 
 def _validate(cfg: PressConfig) -> None:
-    if not math.isfinite(cfg.duration_s) or cfg.duration_s <= 0:
-        raise InputError(f"--duration must be > 0 s, got {cfg.duration_s!r}")
-    if cfg.target_force_n is not None and (
-        not math.isfinite(cfg.target_force_n) or cfg.target_force_n <= 0
-    ):
-        raise InputError(f"--target-force must be > 0 N, got {cfg.target_force_n!r}")
-    if not math.isfinite(cfg.noise_n) or cfg.noise_n < 0:
-        raise InputError(f"sensor noise must be >= 0 N, got {cfg.noise_n!r}")
+    check_float("--duration", cfg.duration_s, 0.0, MAX_DURATION_S, lo_open=True, unit="s")
+    check_float("--noise-n", cfg.noise_n, 0.0, MAX_NOISE_N, unit="N")
+    check_int("--seed", cfg.seed, 0, SEED_MAX)
+    if cfg.run_id is not None:
+        check_run_id(cfg.run_id)
+
+
+def _check_force_limit(target_peak: float, max_force: float, what: str) -> None:
+    """Refuse a target whose peak is above the maximum force, before anything moves."""
+    if target_peak > max_force:
+        raise InputError(
+            f"--target-force: the target reaches {target_peak:g} N, above the maximum force "
+            f"of {what} ({max_force:g} N); allowed: a target force in (0, {max_force:g}] N"
+        )
+
+
+def _profile_peak(profile: Any, duration_s: float) -> float:
+    """The largest target force over the run (a sine profile exceeds its nominal target)."""
+    t = np.arange(0.0, duration_s + 1e-3, 1e-3)
+    return float(max(profile(float(x)) for x in t))
+
+
+def _controller(
+    material: Material, theta: Theta, theta_source: str, template: Any, gains: Any, targets: Any
+) -> PressController:
+    """The press controller; numerics it cannot handle become a message naming θ's source."""
+    try:
+        return PressController(material.sample.grid(), theta, template, gains, targets)
+    except InputError as exc:
+        raise InputError(
+            f"θ from {theta_source} (epsilon = {theta.epsilon:g}, lambda = {theta.lam:g}) "
+            f"cannot be controlled on the {material.name} sample's grid: "
+            + str(exc).split("; refine")[0]
+        ) from None
 
 
 def run_press(cfg: PressConfig) -> PressResult:
@@ -271,28 +321,40 @@ def run_press(cfg: PressConfig) -> PressResult:
         Bad configuration (nothing was started).
     """
     _validate(cfg)
+    check_output_dir(cfg.out)
     replayed = _replayed_material(cfg)
-    material = resolve_material(cfg.material or replayed or "nano-foam", cfg.material_files)
+    material = resolve_material(cfg.material or replayed or DEFAULT_MATERIAL, cfg.material_files)
     if replayed is not None and material.name != replayed:
         raise InputError(f"{cfg.replay}: the log is a run on {replayed}, not {material.name}")
+    check_material(material)
     gains = parse_gains(cfg.gains)
     template = parse_template(cfg.template)
     theta, theta_source, warnings = _theta_for(cfg, material)
+    if cfg.calibration is not None and cfg.theta_override is None:
+        check_theta(theta, f"{cfg.calibration}", prefix="[theta] ")
+    if cfg.target_force_n is not None:
+        check_float(
+            "--target-force",
+            cfg.target_force_n,
+            0.0,
+            material.limits.max_force_n,
+            lo_open=True,
+            unit="N",
+            why=f"the maximum force of {material.name}",
+        )
     target = cfg.target_force_n or material.limits.target_force_n
     profile = force_profile(cfg.profile, target)
-    if target > material.limits.max_force_n:
-        warnings.append(
-            f"target {target:g} N exceeds the maximum force of {material.name} "
-            f"({material.limits.max_force_n:g} N): the safety layer will stop the run"
-        )
-    controller = PressController(
-        material.sample.grid(),
+    peak = _profile_peak(profile, cfg.duration_s)
+    _check_force_limit(peak, material.limits.max_force_n, material.name)
+    controller = _controller(
+        material,
         theta,
+        theta_source,
         template,
         gains,
         PressTargets(profile, target, material.limits.max_depth_mm),
     )
-    if not controller.reachable and target <= material.limits.max_force_n:
+    if not controller.reachable:
         warnings.append(
             f"target {target:g} N is not reached quasi-statically within the safe depth "
             f"({material.limits.max_depth_mm:g} mm) with θ̂ from {theta_source}"
@@ -306,7 +368,10 @@ def run_press(cfg: PressConfig) -> PressResult:
         station_file=cfg.station_file,
         replay=cfg.replay,
     )
-    station = guarded(device, material, station_limits(device))
+    rig = station_limits(device)
+    if rig is not None:
+        _check_force_limit(peak, rig.max_force_n, f"the rig ({cfg.station_file})")
+    station = guarded(device, material, rig)
     run_id = cfg.run_id or new_run_id(material.name, cfg.seed)
     run_dir = Path(cfg.out) / run_id
     metadata = {
@@ -339,6 +404,8 @@ def run_press(cfg: PressConfig) -> PressResult:
         run_dir.mkdir(parents=True, exist_ok=False)
     except FileExistsError:
         raise InputError(f"run folder {run_dir} exists already; choose another --run-id") from None
+    except OSError as exc:
+        raise OutputError(f"cannot create the run folder {run_dir}: {exc.strerror}") from None
     sensor = SensorModel(station.info.taxels, controller.grid, quantum_n=0.0)
     trace = _Trace(station.info.taxels, controller, sensor)
     with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
@@ -347,32 +414,38 @@ def run_press(cfg: PressConfig) -> PressResult:
         if cfg.progress:
             subscribers.append(ProgressBar(cfg.duration_s, f"press {material.name}"))
         outcome = run_press_loop(station, controller, cfg.duration_s, subscribers)
-        samples = trace.metrics(cfg.sample_times_s)
-        title = f"press {material.name} ({run_id}), target {target:g} N, {cfg.profile}"
-        png = render_press_report(
-            trace.arrays(), title, theta.as_dict(), cfg.sample_times_s, outcome.stop_reason
-        )
-        recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
-        recorder.close(outcome.stop_reason)
-    atomic_write_bytes(run_dir / "report.png", png)
-    summary = {
-        "run_id": run_id,
-        "material": material.name,
-        "device": cfg.device,
-        "target_force_n": target,
-        "profile": cfg.profile,
-        "completed": outcome.completed,
-        "stop_reason": outcome.stop_reason,
-        "duration_s": outcome.duration_s,
-        "theta_used": theta.as_dict(),
-        "theta_source": theta_source,
-        "gains": [gains.lambda1, gains.lambda2],
-        "seed": cfg.seed,
-        "samples": samples,
-        "units": UNITS,
-        "catchctl_version": catchctl.__version__,
-        "warnings": warnings,
-        **cfg.extra_metadata,
-    }
-    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, default=float))
+        # a SIGTERM from here on waits until the log, report and summary are written
+        with deferred_signals():
+            samples = trace.metrics(cfg.sample_times_s)
+            title = f"press {material.name} ({run_id}), target {target:g} N, {cfg.profile}"
+            from catchctl.analysis.press_report import render_press_report
+
+            png = render_press_report(
+                trace.arrays(), title, theta.as_dict(), cfg.sample_times_s, outcome.stop_reason
+            )
+            recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
+            recorder.close(outcome.stop_reason)
+            atomic_write_bytes(run_dir / "report.png", png)
+            summary = {
+                "run_id": run_id,
+                "material": material.name,
+                "device": cfg.device,
+                "target_force_n": target,
+                "profile": cfg.profile,
+                "completed": outcome.completed,
+                "stop_reason": outcome.stop_reason,
+                "duration_s": outcome.duration_s,
+                "theta_used": theta.as_dict(),
+                "theta_source": theta_source,
+                "gains": [gains.lambda1, gains.lambda2],
+                "seed": cfg.seed,
+                "samples": samples,
+                "units": UNITS,
+                "catchctl_version": catchctl.__version__,
+                "warnings": warnings,
+                **cfg.extra_metadata,
+            }
+            atomic_write_text(
+                run_dir / "summary.json", json.dumps(summary, indent=2, default=float)
+            )
     return PressResult(run_dir, summary, outcome, warnings)

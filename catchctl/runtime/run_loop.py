@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -20,7 +21,7 @@ from catchctl.control.press_controller import ControlOutput, PressController
 from catchctl.devices.protocol import DepthCommand, SensorFrame, Station
 from catchctl.errors import CatchctlError, InputError, SafetyStop
 
-__all__ = ["ProgressBar", "RunOutcome", "Subscriber", "run_press_loop"]
+__all__ = ["ProgressBar", "ProgressLines", "RunOutcome", "Subscriber", "run_press_loop", "stamp"]
 
 RETRACT_RECORD_S = 0.25
 """Station time recorded after a stop, so the log shows the retract."""
@@ -50,15 +51,18 @@ class RunOutcome:
     stop_reason : str or None
         Why it stopped early (safety limit, interrupt, device fault), else None.
     interrupted : bool
-        Ended by Ctrl-C.
+        Ended by Ctrl-C, SIGTERM or SIGHUP.
     duration_s : float
         Station time reached, s.
+    signal : int or None
+        The signal that interrupted it (SIGTERM, SIGHUP); None for Ctrl-C or no interrupt.
     """
 
     completed: bool
     stop_reason: str | None
     interrupted: bool
     duration_s: float
+    signal: int | None = None
 
 
 def _call(subscribers: Sequence[Any], hook: str, arg: Any) -> None:
@@ -87,6 +91,7 @@ def run_press_loop(
     steps = round(duration_s / control_dt_s)
     reason: str | None = None
     interrupted = False
+    signum: int | None = None
     t = 0.0
     station.stage()
     controller.reset()
@@ -108,8 +113,10 @@ def run_press_loop(
                 _call(subscribers, "on_frame", frame)
         except SafetyStop as stop:
             reason = f"safety stop: {stop.reason}"
-        except KeyboardInterrupt:
-            reason, interrupted = "interrupted (Ctrl-C): retracted and stopped", True
+        except KeyboardInterrupt as exc:
+            signum = getattr(exc, "signum", None)
+            name = getattr(exc, "name", "Ctrl-C")
+            reason, interrupted = f"interrupted ({name}): retracted and stopped", True
         except CatchctlError as err:
             reason = f"device error: {err}"
         station.stop()
@@ -118,7 +125,7 @@ def run_press_loop(
     finally:
         station.stop()
         station.unstage()
-    outcome = RunOutcome(reason is None, reason, interrupted, t)
+    outcome = RunOutcome(reason is None, reason, interrupted, t, signum)
     _call(subscribers, "on_end", outcome)
     return outcome
 
@@ -136,11 +143,49 @@ def _record_retract(station: Station, subscribers: Sequence[Any], t: float) -> N
         pass
 
 
+def stamp() -> str:
+    """The UTC time of a progress line, ``2026-12-16T15:04:05Z``."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+class ProgressLines:
+    """Progress as plain timestamped lines, for a stderr that is not a terminal.
+
+    A line at the start, then at most one every ``every_s`` of wall time, and one at the
+    end: a batch log or CI sees the run advance without a live display's control codes.
+    """
+
+    def __init__(
+        self,
+        label: str,
+        total: float,
+        unit: str = "s of station time",
+        every_s: float = 5.0,
+        echo: Callable[[str], None] | None = None,
+    ) -> None:
+        self.label, self.total, self.unit, self.every_s = label, total, unit, every_s
+        self._echo = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+        self._t0 = time.monotonic()
+        self._last = -math.inf
+
+    def line(self, text: str) -> None:
+        """One timestamped line."""
+        self._echo(f"{stamp()} {self.label}: {text}")
+
+    def update(self, done: float, force: bool = False) -> None:
+        """Report ``done`` of the total if ``every_s`` has passed since the last line."""
+        now = time.monotonic()
+        if force or now - self._last >= self.every_s:
+            self._last = now
+            self.line(f"{done:.4g} of {self.total:.4g} {self.unit} ({now - self._t0:.1f} s wall)")
+
+
 class ProgressBar:
-    """A rich progress bar on stderr, shown only when stderr is a terminal."""
+    """Progress of a press on stderr: a rich bar on a terminal, else timestamped lines."""
 
     def __init__(self, duration_s: float, label: str) -> None:
         self._bar = None
+        self._lines: ProgressLines | None = None
         if sys.stderr.isatty():
             from rich.console import Console
             from rich.progress import Progress
@@ -148,15 +193,27 @@ class ProgressBar:
             self._bar = Progress(console=Console(stderr=True), transient=True)
             self._task = self._bar.add_task(label, total=duration_s)
             self._bar.start()
+        else:
+            self._lines = ProgressLines(label, duration_s)
+            self._lines.update(0.0, force=True)
         self._last = 0.0
 
     def on_control(self, output: ControlOutput) -> None:
         """Advance every 50 ms of station time."""
-        if self._bar is not None and output.t - self._last >= 0.05:
+        if output.t - self._last < 0.05:
+            return
+        self._last = output.t
+        if self._bar is not None:
             self._bar.update(self._task, completed=output.t)
-            self._last = output.t
+        elif self._lines is not None:
+            self._lines.update(output.t)
 
     def on_end(self, outcome: RunOutcome) -> None:
-        """Close the bar."""
+        """Close the bar (or write the last line)."""
         if self._bar is not None:
             self._bar.stop()
+        elif self._lines is not None:
+            self._lines.line(
+                f"ended at {outcome.duration_s:.4g} s of station time"
+                + (f" ({outcome.stop_reason})" if outcome.stop_reason else "")
+            )

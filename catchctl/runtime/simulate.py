@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,10 @@ from catchctl.errors import InputError
 from catchctl.materials import resolve_material
 from catchctl.model.material import Material
 from catchctl.model.templates import parse_template
+from catchctl.runtime.checks import SEED_MAX, check_float, check_int
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
+from catchctl.runtime.plausible import check_material
+from catchctl.runtime.run_loop import ProgressLines
 from catchctl.units import UNITS
 
 __all__ = ["SimulationResult", "simulate"]
@@ -84,32 +88,35 @@ def simulate(
         safe range, or a non-positive duration.
     """
     mat = resolve_material(material, material_files)
+    check_material(mat)
     if (indent_mm is None) == (force_n is None):
         raise InputError("give exactly one of --indent-mm or --force-n")
-    if not math.isfinite(ramp_s) or ramp_s < 0:
-        raise InputError(f"--ramp-s must be >= 0 s, got {ramp_s!r}")
-    if not math.isfinite(duration_s) or duration_s <= 0:
-        raise InputError(f"--duration must be > 0 s, got {duration_s!r}")
-    if not math.isfinite(noise_n) or noise_n < 0:
-        raise InputError(f"--noise-n must be >= 0 N, got {noise_n!r}")
+    check_float("--ramp-s", ramp_s, 0.0, 3600.0, unit="s")
+    check_float("--duration", duration_s, 0.0, 3600.0, lo_open=True, unit="s")
+    check_float("--noise-n", noise_n, 0.0, 10.0, unit="N")
+    check_int("--seed", seed, 0, SEED_MAX)
     if indent_mm is not None:
-        if not math.isfinite(indent_mm) or indent_mm <= 0:
-            raise InputError(f"--indent-mm must be > 0 mm, got {indent_mm!r}")
-        if indent_mm > mat.limits.max_depth_mm:
-            raise InputError(
-                f"indentation {indent_mm:g} mm exceeds the safe depth of {mat.name} "
-                f"({mat.limits.max_depth_mm:g} mm)"
-            )
+        check_float(
+            "--indent-mm",
+            indent_mm,
+            0.0,
+            mat.limits.max_depth_mm,
+            lo_open=True,
+            unit="mm",
+            why=f"the safe depth of {mat.name}",
+        )
         mode, level = "indent", indent_mm
     else:
         assert force_n is not None
-        if not math.isfinite(force_n) or force_n <= 0:
-            raise InputError(f"--force-n must be > 0 N, got {force_n!r}")
-        if force_n > mat.limits.max_force_n:
-            raise InputError(
-                f"force {force_n:g} N exceeds the maximum force of {mat.name} "
-                f"({mat.limits.max_force_n:g} N)"
-            )
+        check_float(
+            "--force-n",
+            force_n,
+            0.0,
+            mat.limits.max_force_n,
+            lo_open=True,
+            unit="N",
+            why=f"the maximum force of {mat.name}",
+        )
         mode, level = "force", force_n
     tip = parse_template(template)
     station = SimulatedStation(mat, SimulatorConfig(template=tip, seed=seed, noise_n=noise_n))
@@ -118,7 +125,12 @@ def simulate(
         value = ramp_hold(t, level, ramp_s)
         return DepthCommand(value) if mode == "indent" else ForceCommand(value)
 
-    if progress:
+    if progress and not sys.stderr.isatty():
+        lines = ProgressLines(f"simulate {mat.name}", duration_s)
+        lines.update(0.0, force=True)
+        run = run_open_loop(station, program, duration_s, progress=lines.update)
+        lines.update(duration_s, force=True)
+    elif progress:
         from rich.progress import Progress
 
         with Progress(transient=True) as bar:

@@ -1,0 +1,148 @@
+"""The dry-run's wall-time estimate, measured on the spot rather than guessed.
+
+A guess from constants goes stale with every change of the plant and on every machine
+(issue 13: a batch estimated at ~1:04 took 5:08). :func:`measure_plan` instead runs, in a
+temporary folder that is removed afterwards, short versions of the plan's own runs with
+the plan's own settings through the batch's own task (:func:`~catchctl.batch.tasks.
+execute_run`): for the first material of each kind two lengths, which separate the cost
+of a run's set-up and report from its cost per second of station time, then one length
+for every other material. Each run of the plan is then estimated as
+``fixed + per_second(material) · duration`` times the slowdown of workers that share the
+machine's cores, and :meth:`Plan.expected_wall_s` schedules them on the workers.
+
+Only simulated runs are measured: a hardware run takes its station time, and a replay
+would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wall_s`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from catchctl.batch.plan import Plan, RunSpec
+
+__all__ = ["PARALLEL_SLOWDOWN", "PROBE_S", "Measurement", "measure_plan", "with_measured_estimates"]
+
+PROBE_S = {"press": (0.5, 2.0), "calibrate": (1.0, 3.0)}
+"""Station seconds of the two probe lengths of each kind (calibrate: one excitation)."""
+
+PARALLEL_SLOWDOWN = 1.5
+"""Wall time of a run on a worker of a busy batch over the same run alone.
+
+Measured on a 2-core machine, 2026-12-16: the presses of ``protocols/table2.toml`` took
+1.4–1.6 times as long inside the 2-process batch as alone (two workers share the memory
+bandwidth and the cores with the batch process itself)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Measurement:
+    """What the probes found.
+
+    Attributes
+    ----------
+    fixed_s : dict
+        Kind → wall time of a run's set-up, report and files, s.
+    per_s : dict
+        (kind, material) → wall time per second of station time, s/s.
+    startup_s : float
+        The first run of a process costs this much more (imports, first figure), s.
+    probing_s : float
+        Wall time the measurement itself took, s.
+    """
+
+    fixed_s: dict[str, float]
+    per_s: dict[tuple[str, str], float]
+    startup_s: float
+    probing_s: float
+
+    def run_wall_s(self, run: RunSpec, slowdown: float = PARALLEL_SLOWDOWN) -> float | None:
+        """Estimated wall time of ``run`` in a batch, or None if it was not measured."""
+        key = (run.kind, str(run.material))
+        if key not in self.per_s:
+            return None
+        return slowdown * (self.fixed_s[run.kind] + self.per_s[key] * run.duration_s)
+
+
+def _probe_spec(run: RunSpec, out: Path, n: int, length_s: float) -> dict[str, Any]:
+    spec = run.to_dict(out)
+    spec["run_id"] = f"probe-{n}-{run.run_id}"
+    p = dict(spec["params"])
+    if run.kind == "press":
+        p["duration_s"] = length_s
+        p["sample_times_s"] = [length_s]
+        # the probe's own calibration would be too short to trust: θ from the library
+        # costs the press the same
+        p["calibration"] = "library"
+    else:
+        p["duration_s"] = length_s
+        p["runs"] = 1
+    spec["params"] = p
+    spec["duration_s"] = length_s
+    return spec
+
+
+def _timed(spec: dict[str, Any]) -> float:
+    from catchctl.batch.tasks import execute_run
+
+    t0 = time.perf_counter()
+    result = execute_run(spec)
+    if result["status"] == "interrupted":
+        raise KeyboardInterrupt
+    # a probe too short to give a trustworthy calibration still did all the work
+    return time.perf_counter() - t0
+
+
+def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measurement:
+    """Time short versions of the plan's simulated runs (see the module docstring).
+
+    ``echo`` gets one line saying what is being measured.
+    """
+    firsts: dict[tuple[str, str], RunSpec] = {}
+    for r in plan.runs:
+        if r.kind in PROBE_S and plan.device == "sim":
+            firsts.setdefault((r.kind, str(r.material)), r)
+    t_start = time.perf_counter()
+    fixed: dict[str, float] = {}
+    per_s: dict[tuple[str, str], float] = {}
+    startup = 0.0
+    if not firsts:
+        return Measurement(fixed, per_s, startup, 0.0)
+    if echo is not None:
+        echo(
+            f"measuring: {len(firsts)} short run(s) of this plan, one per kind and material, "
+            "to estimate its wall time on this machine"
+        )
+    with tempfile.TemporaryDirectory(prefix="catchctl-estimate-") as tmp:
+        out = Path(tmp)
+        n = 0
+        warm = True
+        for kind, (short, long) in PROBE_S.items():
+            runs = [r for (k, _), r in firsts.items() if k == kind]
+            for i, r in enumerate(runs):
+                n += 1
+                t_long = _timed(_probe_spec(r, out, n, long))
+                if i == 0:
+                    n += 1
+                    t_short = _timed(_probe_spec(r, out, n, short))
+                    if warm:
+                        # the first probe of the process paid the imports: time it again
+                        n += 1
+                        t_again = _timed(_probe_spec(r, out, n, long))
+                        startup, t_long, warm = max(0.0, t_long - t_again), t_again, False
+                    slope = max(0.0, (t_long - t_short) / (long - short))
+                    fixed[kind] = max(0.0, t_long - slope * long)
+                per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
+    return Measurement(fixed, per_s, startup, time.perf_counter() - t_start)
+
+
+def with_measured_estimates(plan: Plan, m: Measurement) -> Plan:
+    """``plan`` with every measured run's ``expected_wall_s`` replaced by the measurement."""
+    runs = []
+    for r in plan.runs:
+        wall = m.run_wall_s(r)
+        runs.append(r if wall is None else dataclasses.replace(r, expected_wall_s=wall))
+    return dataclasses.replace(plan, runs=tuple(runs))
