@@ -16,7 +16,7 @@ import typer
 
 from catchctl import __version__
 from catchctl.commands.common import user_errors
-from catchctl.commands.help import command_kwargs
+from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.errors import (
     EXIT_INTERRUPTED,
     CatchctlError,
@@ -29,8 +29,14 @@ __all__ = ["app", "main", "user_errors"]
 
 app = typer.Typer(
     name="catchctl",
+    cls=CatchctlGroup,
     help="Experiment runner for compliant robotic pressing of viscoelastic objects "
     "(CATCH-FORM-3D). Units: mm, N, s.",
+    epilog=examples(
+        "catchctl calibrate",
+        "catchctl press --material foam",
+        "catchctl analyze results/",
+    ),
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -312,7 +318,12 @@ def press_cmd(
         raise typer.Exit(EXIT_INTERRUPTED if outcome.interrupted else SafetyStop.exit_code)
 
 
-devices_app = typer.Typer(help="Check the devices of a station.", no_args_is_help=True)
+devices_app = typer.Typer(
+    help="Check the devices of a station.",
+    cls=CatchctlGroup,
+    epilog=examples("catchctl devices check --station station.toml"),
+    no_args_is_help=True,
+)
 app.add_typer(devices_app, name="devices")
 
 

@@ -60,7 +60,6 @@ def _instrumented(record: list[tuple[float, float]]):
     return make
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", TABLE2)
 def test_a_step_to_the_maximum_force_overshoots_by_at_most_one_frame_of_ramp(
     name, tmp_path, monkeypatch

@@ -6,9 +6,12 @@ temporary folder that is removed afterwards, short versions of the plan's own ru
 the plan's own settings through the batch's own task (:func:`~catchctl.batch.tasks.
 execute_run`): for the first material of each kind two lengths, which separate the cost
 of a run's set-up and report from its cost per second of station time, then one length
-for every other material. Each run of the plan is then estimated as
-``fixed + per_second(material) · duration`` times the slowdown of workers that share the
-machine's cores, and :meth:`Plan.expected_wall_s` schedules them on the workers.
+for every other material. Each run of the plan costs ``fixed + per_second(material) ·
+duration``. The probes are timed in CPU seconds, which measure a run's own work whatever
+else the machine does; a batch run's wall time is that work divided by the share of a
+core its worker gets when the workers and the machine's other load (the load average,
+read as the measurement starts) share the cores (:func:`core_share`). Then
+:meth:`Plan.expected_wall_s` schedules the runs on the workers.
 
 Only simulated runs are measured: a hardware run takes its station time, and a replay
 would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wall_s`).
@@ -17,6 +20,7 @@ would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wal
 from __future__ import annotations
 
 import dataclasses
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -25,31 +29,43 @@ from typing import Any
 
 from catchctl.batch.plan import Plan, RunSpec
 
-__all__ = ["PARALLEL_SLOWDOWN", "PROBE_S", "Measurement", "measure_plan", "with_measured_estimates"]
+__all__ = ["PROBE_S", "Measurement", "core_share", "measure_plan", "with_measured_estimates"]
 
 PROBE_S = {"press": (0.5, 2.0), "calibrate": (1.0, 3.0)}
 """Station seconds of the two probe lengths of each kind (calibrate: one excitation)."""
 
-PARALLEL_SLOWDOWN = 1.5
-"""Wall time of a run on a worker of a busy batch over the same run alone.
 
-Measured on a 2-core machine, 2026-12-16: the presses of ``protocols/table2.toml`` took
-1.4–1.6 times as long inside the 2-process batch as alone (two workers share the memory
-bandwidth and the cores with the batch process itself)."""
+def core_share(jobs: int, cores: int, other_load: float) -> float:
+    """The fraction of a core each of ``jobs`` busy workers gets.
+
+    ``jobs`` workers and ``other_load`` other runnable processes share ``cores`` cores
+    evenly; a worker never gets more than one core.
+    """
+    return min(1.0, cores / max(1e-9, jobs + max(0.0, other_load)))
 
 
 @dataclasses.dataclass(frozen=True)
 class Measurement:
-    """What the probes found.
+    """What the probes found: CPU seconds of work, and the machine's other load.
+
+    CPU time (of this process, every thread) measures a run's own work whatever else the
+    machine is doing; the wall time of a batch run is that work divided by the share of
+    a core its worker gets (:func:`core_share`), which the load of the machine's other
+    processes sets.
 
     Attributes
     ----------
     fixed_s : dict
-        Kind → wall time of a run's set-up, report and files, s.
+        Kind → CPU time of a run's set-up, report and files, s.
     per_s : dict
-        (kind, material) → wall time per second of station time, s/s.
+        (kind, material) → CPU time per second of station time, s/s.
     startup_s : float
         The first run of a process costs this much more (imports, first figure), s.
+    other_load : float
+        Runnable processes of others when the measurement started (the 1-minute load
+        average).
+    cores : int
+        The CPUs this process may use.
     probing_s : float
         Wall time the measurement itself took, s.
     """
@@ -57,14 +73,21 @@ class Measurement:
     fixed_s: dict[str, float]
     per_s: dict[tuple[str, str], float]
     startup_s: float
+    other_load: float
+    cores: int
     probing_s: float
 
-    def run_wall_s(self, run: RunSpec, slowdown: float = PARALLEL_SLOWDOWN) -> float | None:
-        """Estimated wall time of ``run`` in a batch, or None if it was not measured."""
+    def run_wall_s(self, run: RunSpec, jobs: int) -> float | None:
+        """Estimated wall time of ``run`` on one of ``jobs`` workers, or None if unmeasured."""
         key = (run.kind, str(run.material))
         if key not in self.per_s:
             return None
-        return slowdown * (self.fixed_s[run.kind] + self.per_s[key] * run.duration_s)
+        cpu = self.fixed_s[run.kind] + self.per_s[key] * run.duration_s
+        return cpu / core_share(jobs, self.cores, self.other_load)
+
+    def startup_wall_s(self, jobs: int) -> float:
+        """A worker's start-up (imports) as wall time."""
+        return self.startup_s / core_share(jobs, self.cores, self.other_load)
 
 
 def _probe_spec(run: RunSpec, out: Path, n: int, length_s: float) -> dict[str, Any]:
@@ -86,14 +109,14 @@ def _probe_spec(run: RunSpec, out: Path, n: int, length_s: float) -> dict[str, A
 
 
 def _timed(spec: dict[str, Any]) -> float:
+    """CPU seconds the run took (a probe too short to calibrate still did all the work)."""
     from catchctl.batch.tasks import execute_run
 
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     result = execute_run(spec)
     if result["status"] == "interrupted":
         raise KeyboardInterrupt
-    # a probe too short to give a trustworthy calibration still did all the work
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measurement:
@@ -105,12 +128,20 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
     for r in plan.runs:
         if r.kind in PROBE_S and plan.device == "sim":
             firsts.setdefault((r.kind, str(r.material)), r)
+    from catchctl.batch.runner import default_jobs
+
     t_start = time.perf_counter()
+    cores = default_jobs()
+    try:
+        # this process is one of the runnable ones the load average counts
+        other = max(0.0, os.getloadavg()[0] - 1.0)
+    except OSError:  # not available on this platform
+        other = 0.0
     fixed: dict[str, float] = {}
     per_s: dict[tuple[str, str], float] = {}
     startup = 0.0
     if not firsts:
-        return Measurement(fixed, per_s, startup, 0.0)
+        return Measurement(fixed, per_s, startup, other, cores, 0.0)
     if echo is not None:
         echo(
             f"measuring: {len(firsts)} short run(s) of this plan, one per kind and material, "
@@ -136,13 +167,13 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
                     slope = max(0.0, (t_long - t_short) / (long - short))
                     fixed[kind] = max(0.0, t_long - slope * long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
-    return Measurement(fixed, per_s, startup, time.perf_counter() - t_start)
+    return Measurement(fixed, per_s, startup, other, cores, time.perf_counter() - t_start)
 
 
-def with_measured_estimates(plan: Plan, m: Measurement) -> Plan:
-    """``plan`` with every measured run's ``expected_wall_s`` replaced by the measurement."""
+def with_measured_estimates(plan: Plan, m: Measurement, jobs: int) -> Plan:
+    """``plan`` with every measured run's ``expected_wall_s`` for ``jobs`` workers."""
     runs = []
     for r in plan.runs:
-        wall = m.run_wall_s(r)
+        wall = m.run_wall_s(r, jobs)
         runs.append(r if wall is None else dataclasses.replace(r, expected_wall_s=wall))
     return dataclasses.replace(plan, runs=tuple(runs))

@@ -166,11 +166,13 @@ class Plan:
         relative_to: Path | None = None,
         startup_s: float = 0.0,
         basis: str = "guessed from constants (docs/benchmarks.md)",
+        single_wall_s: float | None = None,
     ) -> str:
         """The dry-run listing: one line per run, then the totals.
 
         ``startup_s`` is a worker's start-up time; ``basis`` says where the run times
-        come from.
+        come from; ``single_wall_s`` is the wall time on one worker, when the run times
+        of one worker differ from those of ``jobs`` workers (default: the same).
         """
         base = relative_to or Path.cwd()
 
@@ -194,12 +196,12 @@ class Plan:
             )
         c = self.counts()
         station = sum(r.duration_s for r in self.runs)
+        single = self.expected_wall_s(1, startup_s) if single_wall_s is None else single_wall_s
         lines.append(
             f"total: {c['calibrate']} calibrations, {c['press']} presses, {c['analyze']} "
             f"analysis; {station:.0f} s of station time; expected wall time "
             f"~{_clock(self.expected_wall_s(jobs, startup_s))} on {jobs} "
-            f"worker{'s' if jobs > 1 else ''} (~{_clock(self.expected_wall_s(1, startup_s))} "
-            f"on 1); run times {basis}"
+            f"worker{'s' if jobs > 1 else ''} (~{_clock(single)} on 1); run times {basis}"
         )
         return "\n".join(lines)
 

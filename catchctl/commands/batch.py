@@ -29,7 +29,9 @@ def batch_cmd(
     protocol: Annotated[
         Path,
         typer.Argument(
-            help="Protocol file (TOML), e.g. protocols/table2.toml.", show_default=False
+            help="Protocol file (TOML), e.g. protocols/table2.toml.",
+            show_default=False,
+            metavar="PROTOCOL",
         ),
     ],
     dry_run: Annotated[
@@ -76,25 +78,36 @@ def batch_cmd(
     code is then 1. Ctrl-C stops cleanly (exit 130): continue with --resume.
     """
     from catchctl.batch.protocol import load_protocol
-    from catchctl.batch.runner import default_jobs, run_batch
+    from catchctl.batch.runner import MAX_JOBS, default_jobs, run_batch
     from catchctl.batch.state import check_run
     from catchctl.runtime.checks import check_int
 
     if jobs is not None:
-        check_int("--jobs", jobs, 1, 256)
+        check_int("--jobs", jobs, 1, MAX_JOBS)
     plan = load_protocol(protocol, out=out)
     if dry_run:
         from catchctl.batch.estimate import measure_plan, with_measured_estimates
 
         m = measure_plan(plan, echo=lambda line: typer.echo(line, err=True))
-        basis = "guessed from constants (docs/benchmarks.md)"
+        workers = jobs or default_jobs()
         if m.per_s:
-            plan = with_measured_estimates(plan, m)
+            one = with_measured_estimates(plan, m, 1)
+            plan = with_measured_estimates(plan, m, workers)
             basis = (
-                f"measured on this machine just now (short runs of each kind and material, "
-                f"{m.probing_s:.0f} s)"
+                f"measured on this machine just now (CPU time of short runs of each kind and "
+                f"material, {m.probing_s:.0f} s; other load {m.other_load:.1f} on "
+                f"{m.cores} core{'s' if m.cores > 1 else ''})"
             )
-        typer.echo(plan.listing(jobs or default_jobs(), startup_s=m.startup_s, basis=basis))
+            typer.echo(
+                plan.listing(
+                    workers,
+                    startup_s=m.startup_wall_s(workers),
+                    basis=basis,
+                    single_wall_s=one.expected_wall_s(1, m.startup_wall_s(1)),
+                )
+            )
+        else:
+            typer.echo(plan.listing(workers))
         complete = sum(check_run(r, plan.run_dir(r)).state == "complete" for r in plan.runs)
         if complete:
             typer.echo(f"{complete} of these runs are complete in {plan.out}: --resume skips them")
