@@ -17,6 +17,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -132,6 +133,32 @@ def test_dry_run_lists_every_run_with_seed_duration_and_folder(tmp_path):
     assert rows[-1][1] == "analyze"
     assert "expected wall time" in lines[-1] and "on 2 workers" in lines[-1]
     assert not out.exists()  # nothing moved
+
+
+@pytest.mark.slow
+def test_the_dry_run_estimate_is_within_a_factor_1p5_of_the_real_batch(tmp_path):
+    """The estimate is measured on the spot (batch/estimate.py), then the batch is run.
+
+    On a machine shared with other work the load can change between the two; the factor
+    1.5 is what issue 13 asks of the estimate.
+    """
+    proto = _write(tmp_path / "small.toml", SMALL.replace("duration_s = 2.0", "duration_s = 6.0"))
+    out = tmp_path / "out"
+    res = cli.invoke(app, ["batch", str(proto), "--dry-run", "--out", str(out), "--jobs", "2"])
+    assert res.exit_code == 0, res.output
+    total = res.output.splitlines()[-1]
+    assert "measured on this machine just now" in total
+    clock = re.search(r"expected wall time ~(?:(\d+):(\d\d)|(\d+) s) on 2 workers", total)
+    assert clock is not None, total
+    estimate = (
+        int(clock.group(1)) * 60 + int(clock.group(2)) if clock.group(1) else int(clock.group(3))
+    )
+    t0 = time.perf_counter()
+    result = run_batch(load_protocol(proto, out=out), jobs=2, progress=False, echo=lambda s: None)
+    wall = time.perf_counter() - t0
+    assert result.exit_code == 0, result.render()
+    print(f"dry-run estimate {estimate} s, real batch {wall:.1f} s")
+    assert estimate / 1.5 <= wall <= estimate * 1.5
 
 
 def test_seeds_depend_on_the_run_only():

@@ -221,3 +221,18 @@ def test_contact_face_channel_says_so(app, good, tmp_path):
     for k, v in s["theta"].items():  # two 3 s runs on a coarse grid: a rough estimate,
         assert abs(v / s["true_theta"][k] - 1) < 0.15  # but inside its stated interval
         assert abs(v - s["true_theta"][k]) <= s["halfwidth_95"][k]
+
+
+def test_a_new_calibration_keeps_the_previous_one_and_says_so(app, good, tmp_path):
+    """Never silently overwritten: the previous file stays, renamed with its time."""
+    _, summary = good
+    cal = tmp_path / "calibration-nano-foam.toml"
+    shutil.copy2(summary["calibration_file"], cal)
+    previous = cal.read_bytes()
+    replays = [arg for r in summary["runs"] for arg in ("--replay", r["path"])]
+    res = _run(app, "--out", str(tmp_path), "--runs", "0", "--no-figure", *replays)
+    assert res.exit_code == 0, res.output
+    [kept] = [p for p in tmp_path.glob("calibration-nano-foam.*.toml")]
+    assert f"previous calibration kept as {kept}" in res.stdout
+    assert kept.read_bytes() == previous
+    assert cal.read_bytes() != previous and read_calibration(cal).trustworthy
