@@ -51,6 +51,13 @@ relaxed_ratio = 0.4 }
 sample = { cross_section = "rectangle", width_mm = 40.0, height_mm = 40.0, thickness_mm = 30.0 }
 limits = { max_force_n = 15.0, max_depth_mm = 20.0, target_force_n = 8.0 }
 """
+# within the ranges, but the boundary kernel cannot take it on the sample's depth grid
+FAST_DECAY = """\
+name = "fast-decay"
+theta = { epsilon = 1.0, a1 = 30.0, a2 = 24.0, lambda = -1e5 }
+sample = { cross_section = "rectangle", width_mm = 40.0, height_mm = 40.0, thickness_mm = 30.0 }
+limits = { max_force_n = 15.0, max_depth_mm = 20.0, target_force_n = 8.0 }
+"""
 BIG_CALIBRATION = """\
 kind = "catchctl.calibration"
 schema = 1
@@ -72,6 +79,7 @@ def _sandbox(root: Path) -> None:
     (root / "big.toml").write_text(BIG_THETA)
     (root / "big-e.toml").write_text(BIG_MECHANICS)
     (root / "big-cal.toml").write_text(BIG_CALIBRATION)
+    (root / "fast-decay.toml").write_text(FAST_DECAY)
     (root / "notalog.mcap").write_text("lab notes, not a log\n")
     (root / "bad-protocol.toml").write_text('name = "bad"\nmaterials = ["foam"]\ncolour = 3\n')
 
@@ -168,6 +176,13 @@ def _rows() -> list[Row]:
             ("press", "--material", "big.toml"),
             2,
             ("big.toml", "theta.epsilon", "1e+300"),
+            absent=("refine the depth grid",),
+        ),
+        Row(
+            "press-theta-uncontrollable",
+            ("press", "--material", "fast-decay.toml"),
+            2,
+            ("fast-decay.toml [fast-decay] theta", "lambda = -100000"),
             absent=("refine the depth grid",),
         ),
         Row(

@@ -294,7 +294,9 @@ def _check_force_limit(target_peak: float, max_force: float, what: str) -> None:
 
 def _profile_peak(profile: Any, duration_s: float) -> float:
     """The largest target force over the run (a sine profile exceeds its nominal target)."""
-    t = np.arange(0.0, duration_s + 1e-3, 1e-3)
+    # 1 ms steps, at most 20 000 samples (a sine's peak is then missed by < 0.03 %)
+    step = max(1e-3, duration_s / 20_000)
+    t = np.arange(0.0, duration_s + step, step)
     return float(max(profile(float(x)) for x in t))
 
 
@@ -305,10 +307,17 @@ def _controller(
     try:
         return PressController(material.sample.grid(), theta, template, gains, targets)
     except InputError as exc:
+        if "boundary kernel" not in str(exc):
+            raise
+        # the kernel's own advice ("refine the depth grid") is no option of press
+        where = (
+            f"{material.source} [{material.name}] theta"
+            if theta_source == "material library"
+            else f"{theta_source} [theta]"
+        )
         raise InputError(
-            f"θ from {theta_source} (epsilon = {theta.epsilon:g}, lambda = {theta.lam:g}) "
-            f"cannot be controlled on the {material.name} sample's grid: "
-            + str(exc).split("; refine")[0]
+            f"{where}: epsilon = {theta.epsilon:g} with lambda = {theta.lam:g} cannot be "
+            f"controlled on the sample's depth grid ({str(exc).split('; refine')[0]})"
         ) from None
 
 
