@@ -7,11 +7,17 @@ the plan's own settings through the batch's own task (:func:`~catchctl.batch.tas
 execute_run`): for the first material of each kind two lengths, which separate the cost
 of a run's set-up and report from its cost per second of station time, then one length
 for every other material. Each run of the plan costs ``fixed + per_second(material) ·
-duration``. The probes are timed in CPU seconds, which measure a run's own work whatever
-else the machine does; a batch run's wall time is that work divided by the share of a
-core its worker gets when the workers and the machine's other load (the load average,
-read as the measurement starts) share the cores (:func:`core_share`). Then
-:meth:`Plan.expected_wall_s` schedules the runs on the workers.
+duration`` (a calibration: the fixed cost once per excitation run).
+
+The probes are timed in CPU seconds, which measure a run's own work whatever else the
+machine does; a batch run's wall time is that work divided by the share of a core its
+worker gets when the workers and the machine's other load share the cores
+(:func:`core_share`); that load is measured too, from the share of a core the probes
+themselves got (their CPU time over their wall time). Then :meth:`Plan.expected_wall_s`
+schedules the runs on the workers.
+
+Checked on a 2-core machine shared with other work, 2026-12-16: ``protocols/table2.toml``
+estimated ~2:15, ran 2:34; ``protocols/calibration.toml`` estimated ~38 s, ran 42 s.
 
 Only simulated runs are measured: a hardware run takes its station time, and a replay
 would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wall_s`).
@@ -56,14 +62,14 @@ class Measurement:
     Attributes
     ----------
     fixed_s : dict
-        Kind → CPU time of a run's set-up, report and files, s.
+        Kind → CPU time of a run's set-up, report and files (a calibration: per
+        excitation run, whose data are fitted one by one), s.
     per_s : dict
         (kind, material) → CPU time per second of station time, s/s.
     startup_s : float
         The first run of a process costs this much more (imports, first figure), s.
     other_load : float
-        Runnable processes of others when the measurement started (the 1-minute load
-        average).
+        Runnable processes of others during the measurement (:func:`_other_load`).
     cores : int
         The CPUs this process may use.
     probing_s : float
@@ -82,7 +88,10 @@ class Measurement:
         key = (run.kind, str(run.material))
         if key not in self.per_s:
             return None
-        cpu = self.fixed_s[run.kind] + self.per_s[key] * run.duration_s
+        # a calibration pays its fixed cost (the fit of a run's data) once per excitation
+        # run: the probes run one
+        times = int(run.params.get("runs", 1)) if run.kind == "calibrate" else 1
+        cpu = times * self.fixed_s[run.kind] + self.per_s[key] * run.duration_s
         return cpu / core_share(jobs, self.cores, self.other_load)
 
     def startup_wall_s(self, jobs: int) -> float:
@@ -132,42 +141,68 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
 
     t_start = time.perf_counter()
     cores = default_jobs()
-    try:
-        # this process is one of the runnable ones the load average counts
-        other = max(0.0, os.getloadavg()[0] - 1.0)
-    except OSError:  # not available on this platform
-        other = 0.0
     fixed: dict[str, float] = {}
     per_s: dict[tuple[str, str], float] = {}
     startup = 0.0
     if not firsts:
-        return Measurement(fixed, per_s, startup, other, cores, 0.0)
+        return Measurement(fixed, per_s, startup, _load_average_other(cores), cores, 0.0)
     if echo is not None:
         echo(
             f"measuring: {len(firsts)} short run(s) of this plan, one per kind and material, "
             "to estimate its wall time on this machine"
         )
+    cpu_total = 0.0
     with tempfile.TemporaryDirectory(prefix="catchctl-estimate-") as tmp:
         out = Path(tmp)
         n = 0
         warm = True
+
+        def timed(r: RunSpec, length: float) -> float:
+            nonlocal n, cpu_total
+            n += 1
+            cpu = _timed(_probe_spec(r, out, n, length))
+            cpu_total += cpu
+            return cpu
+
         for kind, (short, long) in PROBE_S.items():
             runs = [r for (k, _), r in firsts.items() if k == kind]
             for i, r in enumerate(runs):
-                n += 1
-                t_long = _timed(_probe_spec(r, out, n, long))
                 if i == 0:
-                    n += 1
-                    t_short = _timed(_probe_spec(r, out, n, short))
+                    t_short = timed(r, short)
                     if warm:
                         # the first probe of the process paid the imports: time it again
-                        n += 1
-                        t_again = _timed(_probe_spec(r, out, n, long))
-                        startup, t_long, warm = max(0.0, t_long - t_again), t_again, False
+                        t_again = timed(r, short)
+                        startup, t_short, warm = max(0.0, t_short - t_again), t_again, False
+                    t_long = timed(r, long)
                     slope = max(0.0, (t_long - t_short) / (long - short))
                     fixed[kind] = max(0.0, t_long - slope * long)
+                else:
+                    t_long = timed(r, long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
-    return Measurement(fixed, per_s, startup, other, cores, time.perf_counter() - t_start)
+    wall = time.perf_counter() - t_start
+    return Measurement(fixed, per_s, startup, _other_load(cpu_total, wall, cores), cores, wall)
+
+
+def _load_average_other(cores: int) -> float:
+    """Other runnable processes from the 1-minute load average (this one taken out)."""
+    try:
+        return min(float(cores), max(0.0, os.getloadavg()[0] - 1.0))
+    except OSError:  # not available on this platform
+        return 0.0
+
+
+def _other_load(cpu_s: float, wall_s: float, cores: int) -> float:
+    """The other load the probes met, from the share of a core they got.
+
+    A single busy process that gets the fraction ``f`` of a core shares the cores with
+    ``cores / f − 1`` other runnable processes. Getting a whole core only says that there
+    were at most ``cores − 1``: the load average tells how many (it lags by a minute, so
+    it is the fallback, not the measure).
+    """
+    share = cpu_s / wall_s if wall_s > 0 else 1.0
+    if share < 0.9:
+        return max(0.0, cores / share - 1.0)
+    return min(float(cores - 1), _load_average_other(cores))
 
 
 def with_measured_estimates(plan: Plan, m: Measurement, jobs: int) -> Plan:
