@@ -211,7 +211,10 @@ def _clock(seconds: float) -> str:
     return f"{s // 60}:{s % 60:02d}" if s >= 60 else f"{s} s"
 
 
-# Wall time per run on one core of the reference machine (docs/benchmarks.md, issue 6):
+# The fallback when nothing is measured (the runner's per-run hint, plans that are not
+# simulated; `--dry-run` measures instead: batch/estimate.py). Wall time per run on one
+# quiet core of the reference machine (docs/benchmarks.md, issue 6; a 17 s nano-foam
+# press still took 4.3 s alone, start-up included, on a 2-core machine, 2026-12-16):
 # a simulated press costs ~0.15 s per second of station time plus ~0.5 s of set-up and
 # report (rounded up: two busy workers share memory bandwidth), a full-field calibration
 # ~0.1 s per second of excitation plus ~1 s of identification (the face channel costs
