@@ -432,15 +432,17 @@ def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
     )
 
 
-def _signal_when(proc: subprocess.Popen[str], ready: Callable[[str], bool], sig: int) -> str:
-    """Send ``sig`` once a stderr line satisfies ``ready``; return everything read."""
+def _signal_when(
+    proc: subprocess.Popen[str], ready: Callable[[str], bool], sig: int, after_s: float = 2.0
+) -> str:
+    """Send ``sig`` ``after_s`` after a stderr line satisfies ``ready``; return all read."""
     assert proc.stderr is not None
     seen = []
     deadline = time.monotonic() + 120
     for line in proc.stderr:
         seen.append(line)
         if ready(line):
-            time.sleep(2.0)  # well inside the run loop, the fingertip in contact
+            time.sleep(after_s)  # well inside the run loop
             proc.send_signal(sig)
             break
         assert time.monotonic() < deadline, "".join(seen)
@@ -473,10 +475,13 @@ def test_a_signal_on_press_retracts_closes_the_log_and_writes_the_summary(tmp_pa
 
 @pytest.mark.slow
 def test_sigterm_on_calibrate_closes_the_run_log_and_writes_no_calibration(tmp_path):
+    # a 60 s excitation takes several seconds of wall time: the signal lands inside it
     proc = _start(
-        ["calibrate", "--runs", "2", "--duration", "6", "--no-figure", "--out", "out"], tmp_path
+        ["calibrate", "--runs", "2", "--duration", "60", "--no-figure", "--out", "out"], tmp_path
     )
-    text = _signal_when(proc, lambda line: "calibrate: run cal-" in line, signal.SIGTERM)
+    text = _signal_when(
+        proc, lambda line: "calibrate: run cal-" in line, signal.SIGTERM, after_s=1.0
+    )
     assert proc.returncode == 143, text
     assert "Traceback" not in text
     assert "calibrate interrupted during run 1 of 2" in text

@@ -1136,7 +1136,14 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
         timings["runs_s"] = time.perf_counter() - t0
     runs.extend(replays)
     t0 = time.perf_counter()
-    ident = identify(runs, material, channel, cfg.force_source, cfg.filter_rate, cfg.block_s)
+    try:
+        ident = identify(runs, material, channel, cfg.force_source, cfg.filter_rate, cfg.block_s)
+    except KeyboardInterrupt as exc:
+        exc.add_note(
+            f"calibrate interrupted while identifying: {len(runs)} complete run log(s) are "
+            f"in {cfg.out}; no calibration file written ({cal_path} is unchanged)"
+        )
+        raise
     timings["identify_s"] = time.perf_counter() - t0
     trustworthy, verdict = _verdict(ident, cfg.rel_tol)
     true = next((r.true_theta for r in runs if r.true_theta), None)
