@@ -17,7 +17,8 @@ themselves got (their CPU time over their wall time). Then :meth:`Plan.expected_
 schedules the runs on the workers.
 
 Checked on a 2-core machine shared with other work, 2026-12-16: ``protocols/table2.toml``
-estimated ~2:15, ran 2:34; ``protocols/calibration.toml`` estimated ~38 s, ran 42 s.
+estimated ~2:15, ran 2:34, and estimated ~1:17, ran 1:20 (less other load);
+``protocols/calibration.toml`` estimated ~38 s, ran 42 s.
 
 Only simulated runs are measured: a hardware run takes its station time, and a replay
 would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wall_s`).
