@@ -143,14 +143,15 @@ class Plan:
         """Runs per kind."""
         return {k: sum(r.kind == k for r in self.runs) for k in KINDS}
 
-    def expected_wall_s(self, jobs: int = 1) -> float:
+    def expected_wall_s(self, jobs: int = 1, startup_s: float = 0.0) -> float:
         """Estimated wall time on ``jobs`` workers: the plan's runs list-scheduled in order.
 
         Each run starts on the first free worker once what it needs is finished, as the
-        runner does; run times are :attr:`RunSpec.expected_wall_s`.
+        runner does; run times are :attr:`RunSpec.expected_wall_s`; every worker first
+        spends ``startup_s`` starting (imports).
         """
         jobs = max(1, int(jobs))
-        free = [0.0] * jobs
+        free = [float(startup_s)] * jobs
         finish: dict[str, float] = {}
         for r in self.runs:
             ready = max((finish.get(n, 0.0) for n in r.needs), default=0.0)
@@ -159,8 +160,20 @@ class Plan:
             heapq.heappush(free, finish[r.run_id])
         return max(finish.values(), default=0.0)
 
-    def listing(self, jobs: int = 1, relative_to: Path | None = None) -> str:
-        """The dry-run listing: one line per run, then the totals."""
+    def listing(
+        self,
+        jobs: int = 1,
+        relative_to: Path | None = None,
+        startup_s: float = 0.0,
+        basis: str = "guessed from constants (docs/benchmarks.md)",
+        single_wall_s: float | None = None,
+    ) -> str:
+        """The dry-run listing: one line per run, then the totals.
+
+        ``startup_s`` is a worker's start-up time; ``basis`` says where the run times
+        come from; ``single_wall_s`` is the wall time on one worker, when the run times
+        of one worker differ from those of ``jobs`` workers (default: the same).
+        """
         base = relative_to or Path.cwd()
 
         def where(p: Path) -> str:
@@ -183,11 +196,12 @@ class Plan:
             )
         c = self.counts()
         station = sum(r.duration_s for r in self.runs)
+        single = self.expected_wall_s(1, startup_s) if single_wall_s is None else single_wall_s
         lines.append(
             f"total: {c['calibrate']} calibrations, {c['press']} presses, {c['analyze']} "
             f"analysis; {station:.0f} s of station time; expected wall time "
-            f"~{_clock(self.expected_wall_s(jobs))} on {jobs} worker{'s' if jobs > 1 else ''} "
-            f"(~{_clock(self.expected_wall_s(1))} on 1)"
+            f"~{_clock(self.expected_wall_s(jobs, startup_s))} on {jobs} "
+            f"worker{'s' if jobs > 1 else ''} (~{_clock(single)} on 1); run times {basis}"
         )
         return "\n".join(lines)
 
@@ -197,7 +211,10 @@ def _clock(seconds: float) -> str:
     return f"{s // 60}:{s % 60:02d}" if s >= 60 else f"{s} s"
 
 
-# Wall time per run on one core of the reference machine (docs/benchmarks.md, issue 6):
+# The fallback when nothing is measured (the runner's per-run hint, plans that are not
+# simulated; `--dry-run` measures instead: batch/estimate.py). Wall time per run on one
+# quiet core of the reference machine (docs/benchmarks.md, issue 6; a 17 s nano-foam
+# press still took 4.3 s alone, start-up included, on a 2-core machine, 2026-12-16):
 # a simulated press costs ~0.15 s per second of station time plus ~0.5 s of set-up and
 # report (rounded up: two busy workers share memory bandwidth), a full-field calibration
 # ~0.1 s per second of excitation plus ~1 s of identification (the face channel costs

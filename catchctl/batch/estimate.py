@@ -1,0 +1,215 @@
+"""The dry-run's wall-time estimate, measured on the spot rather than guessed.
+
+A guess from constants goes stale with every change of the plant and on every machine
+(issue 13: a batch estimated at ~1:04 took 5:08). :func:`measure_plan` instead runs, in a
+temporary folder that is removed afterwards, short versions of the plan's own runs with
+the plan's own settings through the batch's own task (:func:`~catchctl.batch.tasks.
+execute_run`): for the first material of each kind two lengths, which separate the cost
+of a run's set-up and report from its cost per second of station time, then one length
+for every other material. Each run of the plan costs ``fixed + per_second(material) ·
+duration`` (a calibration: the fixed cost once per excitation run).
+
+The probes are timed in CPU seconds, which measure a run's own work whatever else the
+machine does; a batch run's wall time is that work divided by the share of a core its
+worker gets when the workers and the machine's other load share the cores
+(:func:`core_share`); that load is measured too, from the share of a core the probes
+themselves got (their CPU time over their wall time). Then :meth:`Plan.expected_wall_s`
+schedules the runs on the workers.
+
+Checked on a 2-core machine shared with other work, 2026-12-16: ``protocols/table2.toml``
+estimated ~2:15, ran 2:34, and estimated ~1:17, ran 1:20 (less other load);
+``protocols/calibration.toml`` estimated ~38 s, ran 42 s.
+
+Only simulated runs are measured: a hardware run takes its station time, and a replay
+would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wall_s`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from catchctl.batch.plan import Plan, RunSpec
+
+__all__ = ["PROBE_S", "Measurement", "core_share", "measure_plan", "with_measured_estimates"]
+
+PROBE_S = {"press": (0.5, 2.0), "calibrate": (1.0, 3.0)}
+"""Station seconds of the two probe lengths of each kind (calibrate: one excitation)."""
+
+
+def core_share(jobs: int, cores: int, other_load: float) -> float:
+    """The fraction of a core each of ``jobs`` busy workers gets.
+
+    ``jobs`` workers and ``other_load`` other runnable processes share ``cores`` cores
+    evenly; a worker never gets more than one core.
+    """
+    return min(1.0, cores / max(1e-9, jobs + max(0.0, other_load)))
+
+
+@dataclasses.dataclass(frozen=True)
+class Measurement:
+    """What the probes found: CPU seconds of work, and the machine's other load.
+
+    CPU time (of this process, every thread) measures a run's own work whatever else the
+    machine is doing; the wall time of a batch run is that work divided by the share of
+    a core its worker gets (:func:`core_share`), which the load of the machine's other
+    processes sets.
+
+    Attributes
+    ----------
+    fixed_s : dict
+        Kind → CPU time of a run's set-up, report and files (a calibration: per
+        excitation run, whose data are fitted one by one), s.
+    per_s : dict
+        (kind, material) → CPU time per second of station time, s/s.
+    startup_s : float
+        The first run of a process costs this much more (imports, first figure), s.
+    other_load : float
+        Runnable processes of others during the measurement (:func:`_other_load`).
+    cores : int
+        The CPUs this process may use.
+    probing_s : float
+        Wall time the measurement itself took, s.
+    """
+
+    fixed_s: dict[str, float]
+    per_s: dict[tuple[str, str], float]
+    startup_s: float
+    other_load: float
+    cores: int
+    probing_s: float
+
+    def run_wall_s(self, run: RunSpec, jobs: int) -> float | None:
+        """Estimated wall time of ``run`` on one of ``jobs`` workers, or None if unmeasured."""
+        key = (run.kind, str(run.material))
+        if key not in self.per_s:
+            return None
+        # a calibration pays its fixed cost (the fit of a run's data) once per excitation
+        # run: the probes run one
+        times = int(run.params.get("runs", 1)) if run.kind == "calibrate" else 1
+        cpu = times * self.fixed_s[run.kind] + self.per_s[key] * run.duration_s
+        return cpu / core_share(jobs, self.cores, self.other_load)
+
+    def startup_wall_s(self, jobs: int) -> float:
+        """A worker's start-up (imports) as wall time."""
+        return self.startup_s / core_share(jobs, self.cores, self.other_load)
+
+
+def _probe_spec(run: RunSpec, out: Path, n: int, length_s: float) -> dict[str, Any]:
+    spec = run.to_dict(out)
+    spec["run_id"] = f"probe-{n}-{run.run_id}"
+    p = dict(spec["params"])
+    if run.kind == "press":
+        p["duration_s"] = length_s
+        p["sample_times_s"] = [length_s]
+        # the probe's own calibration would be too short to trust: θ from the library
+        # costs the press the same
+        p["calibration"] = "library"
+    else:
+        p["duration_s"] = length_s
+        p["runs"] = 1
+    spec["params"] = p
+    spec["duration_s"] = length_s
+    return spec
+
+
+def _timed(spec: dict[str, Any]) -> float:
+    """CPU seconds the run took (a probe too short to calibrate still did all the work)."""
+    from catchctl.batch.tasks import execute_run
+
+    t0 = time.process_time()
+    result = execute_run(spec)
+    if result["status"] == "interrupted":
+        raise KeyboardInterrupt
+    return time.process_time() - t0
+
+
+def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measurement:
+    """Time short versions of the plan's simulated runs (see the module docstring).
+
+    ``echo`` gets one line saying what is being measured.
+    """
+    firsts: dict[tuple[str, str], RunSpec] = {}
+    for r in plan.runs:
+        if r.kind in PROBE_S and plan.device == "sim":
+            firsts.setdefault((r.kind, str(r.material)), r)
+    from catchctl.batch.runner import default_jobs
+
+    t_start = time.perf_counter()
+    cores = default_jobs()
+    fixed: dict[str, float] = {}
+    per_s: dict[tuple[str, str], float] = {}
+    startup = 0.0
+    if not firsts:
+        return Measurement(fixed, per_s, startup, _load_average_other(cores), cores, 0.0)
+    if echo is not None:
+        echo(
+            f"measuring: {len(firsts)} short run(s) of this plan, one per kind and material, "
+            "to estimate its wall time on this machine"
+        )
+    cpu_total = 0.0
+    with tempfile.TemporaryDirectory(prefix="catchctl-estimate-") as tmp:
+        out = Path(tmp)
+        n = 0
+        warm = True
+
+        def timed(r: RunSpec, length: float) -> float:
+            nonlocal n, cpu_total
+            n += 1
+            cpu = _timed(_probe_spec(r, out, n, length))
+            cpu_total += cpu
+            return cpu
+
+        for kind, (short, long) in PROBE_S.items():
+            runs = [r for (k, _), r in firsts.items() if k == kind]
+            for i, r in enumerate(runs):
+                if i == 0:
+                    t_short = timed(r, short)
+                    if warm:
+                        # the first probe of the process paid the imports: time it again
+                        t_again = timed(r, short)
+                        startup, t_short, warm = max(0.0, t_short - t_again), t_again, False
+                    t_long = timed(r, long)
+                    slope = max(0.0, (t_long - t_short) / (long - short))
+                    fixed[kind] = max(0.0, t_long - slope * long)
+                else:
+                    t_long = timed(r, long)
+                per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
+    wall = time.perf_counter() - t_start
+    return Measurement(fixed, per_s, startup, _other_load(cpu_total, wall, cores), cores, wall)
+
+
+def _load_average_other(cores: int) -> float:
+    """Other runnable processes from the 1-minute load average (this one taken out)."""
+    try:
+        return min(float(cores), max(0.0, os.getloadavg()[0] - 1.0))
+    except OSError:  # not available on this platform
+        return 0.0
+
+
+def _other_load(cpu_s: float, wall_s: float, cores: int) -> float:
+    """The other load the probes met, from the share of a core they got.
+
+    A single busy process that gets the fraction ``f`` of a core shares the cores with
+    ``cores / f − 1`` other runnable processes. Getting a whole core only says that there
+    were at most ``cores − 1``: the load average tells how many (it lags by a minute, so
+    it is the fallback, not the measure).
+    """
+    share = cpu_s / wall_s if wall_s > 0 else 1.0
+    if share < 0.9:
+        return max(0.0, cores / share - 1.0)
+    return min(float(cores - 1), _load_average_other(cores))
+
+
+def with_measured_estimates(plan: Plan, m: Measurement, jobs: int) -> Plan:
+    """``plan`` with every measured run's ``expected_wall_s`` for ``jobs`` workers."""
+    runs = []
+    for r in plan.runs:
+        wall = m.run_wall_s(r, jobs)
+        runs.append(r if wall is None else dataclasses.replace(r, expected_wall_s=wall))
+    return dataclasses.replace(plan, runs=tuple(runs))
