@@ -142,7 +142,7 @@ def simulate_cmd(
     every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
     noise_n: Annotated[
-        float | None, typer.Option("--noise-n", help="Taxel force noise sd, N [default: 0].")
+        float | None, typer.Option("--noise-n", help="Taxel force noise sd, N (default 0).")
     ] = None,
     fingertip: Annotated[
         str | None,
@@ -267,12 +267,12 @@ def press_cmd(
         float | None,
         typer.Option(
             "--noise-n",
-            help="Simulated taxel force noise sd, N (0 to 10) [default: the preset's].",
+            help="Simulated taxel force noise sd, N (0 to 10; default: the preset's).",
             metavar="N",
         ),
     ] = None,
     fingertip: Annotated[
-        str, typer.Option(help="Simulated fingertip: preset name or preset .toml file.")
+        str, typer.Option(help="Simulated fingertip: a preset's name or its TOML file.")
     ] = "white-noise",
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     material_file: MaterialFiles = None,

@@ -214,7 +214,18 @@ def test_bad_preset_files_are_one_line_exit_2_and_nothing_is_created(tmp_path, t
     bad.write_text("\n".join(lines) + "\n", encoding="utf-8")
     out = tmp_path / "results"
     res = CliRunner().invoke(
-        app, ["press", "--fingertip", str(bad), "--duration", "0.1", "--out", str(out)]
+        app,
+        [
+            "press",
+            "--material",
+            "foam",
+            "--fingertip",
+            str(bad),
+            "--duration",
+            "0.1",
+            "--out",
+            str(out),
+        ],
     )
     assert res.exit_code == 2
     assert message in res.output and str(bad) in res.output
