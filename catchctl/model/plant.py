@@ -128,6 +128,7 @@ class _SpectralState:
         self._ops: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._green: dict[float, _Factorisations] = {}
         self._field_cache: tuple[int, np.ndarray] | None = None
+        self._new_face_modes: np.ndarray | None = None
         self.version = 0
 
     def _operator(self, c0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -167,8 +168,11 @@ class _SpectralState:
         self.a, self.a_prev = saved
         self.version += 1
 
-    def prepare(self, c: Coefficients, face_rhs: np.ndarray) -> tuple[object, np.ndarray]:
-        """The free step (no contact traction): a token for :meth:`finish` and its face."""
+    def prepare(
+        self, c: Coefficients, face_rhs: np.ndarray, need_face: bool = True
+    ) -> tuple[object, np.ndarray | None]:
+        """The free step (no contact traction): a token for :meth:`finish` and its face
+        (None unless ``need_face``)."""
         c0, c1, c2 = c
         inv, _, g, gain = self._operator(c0)
         b = self.basis
@@ -177,7 +181,11 @@ class _SpectralState:
             base -= c2 * self.a_prev
         base *= inv
         src = b.lateral(face_rhs)
-        face_modes = (b.face_row @ base.reshape(base.shape[0], -1)).reshape(src.shape)
+        face_modes = None
+        if need_face or self._robin(c0):
+            face_modes = (b.face_row @ base.reshape(base.shape[0], -1)).reshape(src.shape)
+        if not need_face:
+            return (base, src, face_modes), None
         # with the layer's face term the face value is (face(base) + g·src) / (1 + ρ g)
         return (base, src, face_modes), b.lateral((face_modes + g * src) * gain)
 
@@ -186,9 +194,20 @@ class _SpectralState:
         base, src, face_modes = token  # type: ignore[misc]
         _, w, g, gain = self._operator(c0)
         total = src if extra is None else src + self.basis.lateral(extra)
+        rho = self._robin(c0)
+        if not rho:
+            self._new_face_modes = None
+            return base + w * total[None, :, :]
         face_new = (face_modes + g * total) * gain
+        self._new_face_modes = face_new
         # the layer's face term acts on the new face value: base + w·(source − ρ·face)
-        return base + w * (total - self._robin(c0) * face_new)[None, :, :]
+        return base + w * (total - rho * face_new)[None, :, :]
+
+    def new_face(self) -> np.ndarray:
+        """Face of the state :meth:`finish` made last (committed), without a depth sum."""
+        if self._new_face_modes is not None:
+            return self.basis.lateral(self._new_face_modes)
+        return self.face()
 
     def commit(self, state: np.ndarray) -> None:
         self.a_prev, self.a = self.a, state
@@ -238,7 +257,9 @@ class _FieldState:
         self.phi, self.phi_prev = saved
         self.version += 1
 
-    def prepare(self, c: Coefficients, face_rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def prepare(
+        self, c: Coefficients, face_rhs: np.ndarray, need_face: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
         _, c1, c2 = c
         rhs = -c1 * self.phi - c2 * self.phi_prev
         rhs[-1] += face_rhs
@@ -260,6 +281,9 @@ class _FieldState:
         return self.phi
 
     def face(self) -> np.ndarray:
+        return self.phi[-1]
+
+    def new_face(self) -> np.ndarray:
         return self.phi[-1]
 
 
@@ -420,12 +444,12 @@ class ViscoelasticPlant:
         """Implicit face term of the layer: the bulk's traction is ``t − A_L φ − B_L``."""
         return self._kappa(c0) * self._layer_gain((c0, 0.0, 0.0)) if self.contact_layer_mm else 0.0
 
-    def _history_face(self, c: Coefficients) -> np.ndarray:
+    def _history_face(self, c: Coefficients, layer_history: np.ndarray) -> np.ndarray:
         if self.contact_layer_mm is None:
             _, c1, c2 = c
             a2 = self._source * self.theta.a2
             return a2 * (c1 * self.traction + c2 * self._traction_prev)
-        return -self._kappa(c[0]) * self._layer_history(c)
+        return -self._kappa(c[0]) * layer_history
 
     # -- stepping --------------------------------------------------------------------
     def _plan(self, level: float, corners: bool = True) -> list[Coefficients] | None:
@@ -453,15 +477,21 @@ class ViscoelasticPlant:
     def _remember(self, level: float) -> None:
         self._inputs = [*self._inputs[-2:], level]
 
-    def _advance(self, state: np.ndarray, traction_next: np.ndarray, c: Coefficients) -> None:
+    def _advance(
+        self,
+        state: np.ndarray,
+        traction_next: np.ndarray,
+        c: Coefficients,
+        layer_history: np.ndarray,
+    ) -> None:
         self._state.commit(state)
-        face_next = self._state.face()
-        layer_next = self._zero_face
         if self.contact_layer_mm is not None:
-            layer_next = self._layer_gain(c) * face_next + self._layer_history(c)
-            layer_next = np.where(self.grid.mask, layer_next, 0.0)
-        self._layer_prev, self.layer_traction = self.layer_traction, layer_next
-        self._face_prev, self._face_now = self._face_now, face_next
+            face_next = self._state.new_face()
+            layer_next = self._layer_gain(c) * face_next + layer_history
+            if not self._full_mask:
+                layer_next = np.where(self.grid.mask, layer_next, 0.0)
+            self._layer_prev, self.layer_traction = self.layer_traction, layer_next
+            self._face_prev, self._face_now = self._face_now, face_next
         self._traction_prev, self.traction = self.traction, traction_next
         self._steps += 1
 
@@ -517,9 +547,11 @@ class ViscoelasticPlant:
 
         def one_step(c: Coefficients, w: float) -> None:
             q_now = q if w == 1.0 else q_last + w * (q - q_last)
-            token, _ = self._state.prepare(c, self._history_face(c) + self._kappa(c[0]) * q_now)
+            layer_history = self._layer_history(c)
+            rhs = self._history_face(c, layer_history) + self._kappa(c[0]) * q_now
+            token, _ = self._state.prepare(c, rhs, need_face=False)
             self._active = q_now[self.grid.mask] > 0
-            self._advance(self._state.finish(token, c[0], None), q_now, c)
+            self._advance(self._state.finish(token, c[0], None), q_now, c, layer_history)
 
         # a force program restarts only after a reset: the identification's excitation
         # programs are smooth, and a restart on every bend of a fast multisine would
@@ -569,7 +601,8 @@ class ViscoelasticPlant:
         """One step of the unilateral contact problem; returns the active-set iterations."""
         grid = self.grid
         kappa = self._kappa(c[0])
-        token, free_face_2d = self._state.prepare(c, self._history_face(c))
+        layer_history = self._layer_history(c)
+        token, free_face_2d = self._state.prepare(c, self._history_face(c, layer_history))
         free_face = free_face_2d.ravel() if self._full_mask else free_face_2d[grid.mask]
         # target is −inf where the tip cannot reach, so "face < limit" is False there
         limit = target - 1e-12 * max(1.0, abs(depth_mm))
@@ -604,7 +637,7 @@ class ViscoelasticPlant:
                     q_field[grid.mask] = q
         state = self._state.finish(token, c[0], None if q_field is None else kappa * q_field)
         self._active = active
-        self._advance(state, self._zero_face if q_field is None else q_field, c)
+        self._advance(state, self._zero_face if q_field is None else q_field, c, layer_history)
         return iterations
 
     def _gap(self, template: Template, centre_yz: tuple[float, float]) -> np.ndarray:
