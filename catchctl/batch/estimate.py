@@ -28,6 +28,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -180,8 +183,32 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
                 else:
                     t_long = timed(r, long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
+    # a worker is a fresh interpreter: it pays every import the probes, run in this
+    # already warm process, did not (the first probe only sees what was still missing)
+    startup = max(startup, _fresh_worker_cpu_s(firsts))
     wall = time.perf_counter() - t_start
     return Measurement(fixed, per_s, startup, _other_load(cpu_total, wall, cores), cores, wall)
+
+
+_WORKER_IMPORTS = {
+    "press": ("catchctl.runtime.press", "catchctl.analysis.press_report"),
+    "calibrate": ("catchctl.runtime.calibrate",),
+}
+
+
+def _fresh_worker_cpu_s(firsts: dict[tuple[str, str], RunSpec]) -> float:
+    """CPU seconds a fresh interpreter takes to import what a batch worker runs."""
+    modules = ["catchctl.batch.tasks"]
+    for kind, _ in firsts:
+        modules.extend(_WORKER_IMPORTS.get(kind, ()))
+    code = "import " + ", ".join(dict.fromkeys(modules))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    try:
+        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
+    except (OSError, subprocess.SubprocessError):
+        return 0.0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def _load_average_other(cores: int) -> float:
