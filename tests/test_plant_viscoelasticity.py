@@ -17,8 +17,8 @@ import math
 import numpy as np
 import pytest
 from closed_forms import talbot
-from scipy.optimize import least_squares
 
+from catchctl.analysis.ramp_hold import fit_ramp_hold
 from catchctl.devices.simulator import force_patch
 from catchctl.materials import load_catalogue
 from catchctl.model.grid import column_grid
@@ -37,26 +37,11 @@ def layered():
 SPHERE = SphereTip(13.0, footprint_mm=13.0)
 
 
-def _sls_ramp(t: np.ndarray, final: float, instant: float, tau: float, ramp: float) -> np.ndarray:
-    """Response of a standard linear solid to a linear ramp of length ``ramp`` then a hold.
-
-    The step response ``final + (instant − final) e^{−t/τ}`` convolved with the ramp.
-    """
-    lo = np.maximum(t - ramp, 0.0)
-    integral = final * (t - lo) + (instant - final) * tau * (np.exp(-lo / tau) - np.exp(-t / tau))
-    return integral / ramp
-
-
 def _fit_sls(t: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """(final, instant, τ) of the SLS ramp response closest to ``y`` in least squares."""
-    held = y[t >= RAMP_S]
-    fit = least_squares(
-        lambda p: _sls_ramp(t, *p, RAMP_S) - y,
-        [held[-1], held[0], 0.5],
-        bounds=([-np.inf, -np.inf, 1e-4], [np.inf, np.inf, 1e3]),
-    )
-    final, instant, tau = fit.x
-    return float(final), float(instant), float(tau)
+    """(final, instant, τ) of the SLS ramp response closest to ``y`` (the fit is checked
+    against an independently integrated SLS in test_analysis_ramp_hold.py)."""
+    fit = fit_ramp_hold(t, y, RAMP_S)
+    return fit.final, fit.instant, fit.tau_s
 
 
 # -- the lumped limit ------------------------------------------------------------------
