@@ -142,7 +142,8 @@ def simulate_cmd(
     every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
     noise_n: Annotated[
-        float | None, typer.Option("--noise-n", help="Taxel force noise sd, N [default: 0].")
+        float | None,
+        typer.Option("--noise-n", help="Taxel force noise sd, N.", show_default="0"),
     ] = None,
     fingertip: Annotated[
         str | None,
@@ -267,7 +268,9 @@ def press_cmd(
         float | None,
         typer.Option(
             "--noise-n",
-            help="Simulated taxel force noise sd, N (0 to 10) [default: the preset's].",
+            help="Simulated taxel force noise sd, N (0 to 10).",
+            # a "[default: ...]" written into the help is eaten as rich markup
+            show_default="the preset's",
             metavar="N",
         ),
     ] = None,

@@ -45,8 +45,9 @@ def test_help_has_examples_and_no_bool_tags_or_stray_fragments(cmd):
     for line in DESIGN_CARD.get(cmd, ()):
         assert re.search(rf"^\s*{re.escape(line)}\s*$", examples, re.M), line
     assert "<bool>" not in text
-    # what rich markup leaves of a "[default: ...]" written into a help text
-    assert not re.search(r"\w \.", text), re.search(r".{20}\w \..{5}", text)
+    # what rich markup leaves of a "[default: ...]" written into a help text: "N ." before
+    # a space or the line's end ("preset .toml" is a file suffix, not a leftover)
+    assert not re.search(r"\w \.(\s|$)", text, re.M), re.search(r".{20}\w \..{5}", text)
     assert "<list[" not in text
 
 

@@ -217,8 +217,9 @@ def test_bad_preset_files_are_one_line_exit_2_and_nothing_is_created(tmp_path, t
         app, ["press", "--fingertip", str(bad), "--duration", "0.1", "--out", str(out)]
     )
     assert res.exit_code == 2
-    assert message in res.output and str(bad) in res.output
-    assert len(res.output.strip().splitlines()) == 1
+    assert message in res.stderr and str(bad) in res.stderr
+    # one line on stderr (stdout may name the default material first)
+    assert len(res.stderr.strip().splitlines()) == 1
     assert not out.exists()
 
 
