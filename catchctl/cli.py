@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from catchctl import __version__
+import catchctl
 from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.errors import (
@@ -54,7 +54,7 @@ MaterialFiles = Annotated[
 
 def _version(value: bool) -> None:
     if value:
-        typer.echo(f"catchctl {__version__}")
+        typer.echo(f"catchctl {catchctl.__version__}")
         raise typer.Exit()
 
 
@@ -285,8 +285,7 @@ def press_cmd(
     Writes OUT/RUN-ID/ with run.mcap, report.png and summary.json. Ctrl-C, SIGTERM and
     SIGHUP retract, close the log and write the summary (exit 130, 143, 129).
     """
-    from catchctl.runtime.press import DEFAULT_MATERIAL, PressConfig, run_press
-    from catchctl.runtime.signals import terminate_like_interrupt
+    from catchctl.runtime.press_config import DEFAULT_MATERIAL, PressConfig, check_press_config
 
     if material is None and not as_json:
         if device == "replay":
@@ -313,6 +312,13 @@ def press_cmd(
         progress=True,
         command_line=tuple(sys.argv),
     )
+    # the checks that need no numerics come before the numerics are imported (~0.5 s),
+    # so that bad options are answered at once; run_press repeats them (it is also
+    # called from Python), which costs microseconds
+    check_press_config(cfg)
+    from catchctl.runtime.press import run_press
+    from catchctl.runtime.signals import terminate_like_interrupt
+
     with terminate_like_interrupt():
         result = run_press(cfg)
     for w in result.warnings:

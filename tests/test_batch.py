@@ -436,6 +436,9 @@ def test_the_batch_table_is_the_mean_of_its_runs(small_batch):
             assert sorted(rows["trial"]) == [1, 2]
 
 
+# slow: a two-process LocalCluster costs ~20 s here; the default tier reaches the Dask
+# path through the unreachable scheduler of test_cli_hostile
+@pytest.mark.slow
 def test_the_same_batch_on_a_dask_cluster_gives_identical_results(small_batch, tmp_path):
     distributed = pytest.importorskip("distributed", reason="needs the 'dask' extra")
     plan, _ = small_batch
@@ -518,6 +521,9 @@ def test_resume_refuses_complete_runs_of_another_protocol(small_batch, tmp_path)
         run_batch(changed, resume=True, progress=False, echo=lambda line: None)
 
 
+# slow: a second batch; the default tier records failed runs through the calibration
+# that fails and blocks its presses
+@pytest.mark.slow
 def test_a_failed_run_is_recorded_and_the_batch_goes_on(small_batch, tmp_path):
     """Replaying the small batch with one log missing: that press fails, the rest runs."""
     plan0, _ = small_batch
@@ -592,6 +598,9 @@ def test_a_calibration_that_fails_blocks_its_presses(tmp_path):
     assert "2 not run" in result.render()
 
 
+# slow: a real kill -9 of a batch process; the default tier resumes what a kill leaves in
+# test_resume_redoes_only_the_run_that_was_cut_short
+@pytest.mark.slow
 def test_resume_after_the_batch_is_killed_part_way(tmp_path):
     proto = _write(tmp_path / "small.toml", ONE_TRIAL)
     out = tmp_path / "out"
@@ -616,6 +625,9 @@ def test_resume_after_the_batch_is_killed_part_way(tmp_path):
             assert open_run(plan.run_dir(r) / "run.mcap").is_complete
 
 
+# slow: a batch process interrupted for real (~8 s here); the default tier covers Ctrl-C on
+# press (test_press) and a signal on a press process (test_cli_hostile)
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
     proto = _write(tmp_path / "small.toml", ONE_TRIAL)
     out = tmp_path / "out"

@@ -5,7 +5,7 @@ simulated once (noise-free, with the field channel) and the sensor model then sa
 that trajectory with many seeds: the repetitions are independent sensor realisations of
 the same excitation, exactly what the simulator would produce run by run.
 Fast versions use a coarse grid (4 mm, 6 depth cells) and short runs; the full-size
-studies (default grid, 8 s runs) are marked slow.
+studies (default grid, 8 s runs) and the 20-repetition coverage studies are marked slow.
 """
 
 from __future__ import annotations
@@ -130,6 +130,10 @@ def _coverage_study(name, reps, duration, grid, channel="field"):
     return np.array(errors), np.mean(covered, axis=0)
 
 
+# slow: a 20-repetition study (~11 s here), beside its default-grid version; intervals stay
+# in the default tier through test_identification_batch's sandwich-coverage test and the
+# contact-face calibration of test_calibrate_cli (truth inside its stated interval)
+@pytest.mark.slow
 def test_realistic_full_field_foam_within_5_percent_and_intervals_cover():
     """0.01 N quantisation, 0.01 N noise, 60 Hz, force from the taxels, full field:
     within 5 %, and each 95 % interval covers the truth in ≥ 90 % of 20 repetitions."""

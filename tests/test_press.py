@@ -29,17 +29,35 @@ TABLE2 = [
     "thin-porcelain",
 ]
 STEADY = (9.0, 13.0, 17.0)
+FAST = ("silicone-40a", "nano-foam")
+"""The default tier presses one silicone and the foam (the logs the reader tests open);
+the other four Table II materials are pressed in the slow tier (each 17 s press costs
+seconds of wall time)."""
+
+
+def _table2(*fast: str) -> list:
+    """TABLE2 as parameters, the materials not in ``fast`` marked slow."""
+    return [pytest.param(n, marks=[] if n in fast else [pytest.mark.slow]) for n in TABLE2]
+
+
+class _Runs(dict):
+    """The paper's press (seed 1) per material, run when first asked for."""
+
+    def __init__(self, out: Path) -> None:
+        super().__init__()
+        self.out = out
+
+    def __missing__(self, name: str):
+        self[name] = run_press(PressConfig(material=name, out=self.out, run_id=name, seed=1))
+        return self[name]
 
 
 @pytest.fixture(scope="module")
 def table2_runs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("table2")
-    return {
-        name: run_press(PressConfig(material=name, out=out, run_id=name, seed=1)) for name in TABLE2
-    }
+    return _Runs(tmp_path_factory.mktemp("table2"))
 
 
-@pytest.mark.parametrize("name", TABLE2)
+@pytest.mark.parametrize("name", _table2(*FAST))
 def test_closed_loop_tracks_force_within_five_percent(name, table2_runs):
     result = table2_runs[name]
     s = result.summary
@@ -52,11 +70,12 @@ def test_closed_loop_tracks_force_within_five_percent(name, table2_runs):
             assert row["cde_dist_mm"] < 1.0, row
 
 
-def test_every_run_folder_has_log_report_and_summary(table2_runs):
-    for result in table2_runs.values():
-        for name in ("run.mcap", "report.png", "summary.json"):
-            assert (result.run_dir / name).stat().st_size > 0
-        assert (result.run_dir / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+@pytest.mark.parametrize("name", _table2(*FAST))
+def test_every_run_folder_has_log_report_and_summary(name, table2_runs):
+    run_dir = table2_runs[name].run_dir
+    for file in ("run.mcap", "report.png", "summary.json"):
+        assert (run_dir / file).stat().st_size > 0
+    assert (run_dir / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_log_opens_with_the_mcap_reader(table2_runs):
@@ -98,7 +117,8 @@ def test_log_opens_with_rosbags_and_the_force_matches_the_summary(table2_runs):
     assert forces[k] == pytest.approx(row["force_n"], abs=1e-12)
 
 
-@pytest.mark.parametrize("scale", [0.8, 1.2])
+# 0.8 in the default tier, 1.2 in the slow one (a 17 s press each)
+@pytest.mark.parametrize("scale", [0.8, pytest.param(1.2, marks=pytest.mark.slow)])
 def test_twenty_percent_wrong_theta_stays_stable_with_a_bounded_error(scale, tmp_path, catalogue):
     """θ̂ off by ±20 % (every parameter): the loop stays stable; the error is reported."""
     foam = catalogue.get("nano-foam")
@@ -203,8 +223,10 @@ def test_a_killed_press_leaves_a_readable_log(tmp_path):
     assert np.all(np.diff(frames["t"]) > 0)
 
 
-def test_replay_reproduces_a_simulated_runs_metrics_exactly(table2_runs, tmp_path):
-    source = table2_runs["glass-tube"]
+# the stiff glass tube in the slow tier, the foam (pressed by the default tier anyway) here
+@pytest.mark.parametrize("name", _table2("nano-foam"))
+def test_replay_reproduces_a_simulated_runs_metrics_exactly(name, table2_runs, tmp_path):
+    source = table2_runs[name]
     replay = run_press(
         PressConfig(
             device="replay",
@@ -214,7 +236,7 @@ def test_replay_reproduces_a_simulated_runs_metrics_exactly(table2_runs, tmp_pat
             seed=1,
         )
     )
-    assert replay.summary["material"] == "glass-tube"
+    assert replay.summary["material"] == name
     for a, b in zip(source.summary["samples"], replay.summary["samples"], strict=True):
         for key in ("fte_n", "cde", "cde_dist_mm", "cde_area_mm2", "force_n"):
             assert a[key] == b[key], key

@@ -32,15 +32,21 @@ from catchctl.model.material import Material, Theta
 from catchctl.model.templates import parse_template
 from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
-from catchctl.runtime.checks import SEED_MAX, check_float, check_int
+from catchctl.runtime.checks import check_float
 from catchctl.runtime.files import atomic_write_bytes, atomic_write_text
-from catchctl.runtime.outputs import check_output_dir, check_run_id
 from catchctl.runtime.plausible import check_material, check_theta
+from catchctl.runtime.press_config import (
+    DEFAULT_GAINS,
+    DEFAULT_MATERIAL,
+    MAX_DURATION_S,
+    MAX_NOISE_N,
+    PressConfig,
+    check_press_config,
+)
 from catchctl.runtime.run_loop import ProgressBar, RunOutcome, run_press_loop
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import activation_threshold, guarded, make_station, station_limits
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
-from catchctl.sensing.presets import DEFAULT_FINGERTIP, FingertipParams, load_fingertip
 from catchctl.sensing.sensor_model import SensorModel
 from catchctl.units import UNITS
 
@@ -58,46 +64,8 @@ __all__ = [
     "run_press",
 ]
 
-DEFAULT_GAINS = "0.2,0.5"
-DEFAULT_MATERIAL = "nano-foam"
-MAX_DURATION_S = 3600.0
-"""Longest press, s: an hour of station time (the paper's press is 17 s)."""
-MAX_NOISE_N = 10.0
-"""Largest simulated taxel noise sd, N (the fingertip's is 0.005 N)."""
-SAMPLE_TIMES_S = (5.0, 9.0, 13.0, 17.0)
 CONTROL_LOG_EVERY = 10
 """Controller topics are logged at 100 Hz (every 10th 1 kHz step)."""
-
-
-@dataclass(frozen=True)
-class PressConfig:
-    """Everything a press needs; the CLI builds one from its options."""
-
-    material: str | None = None
-    target_force_n: float | None = None
-    profile: str = "step"
-    duration_s: float = 17.0
-    template: str = "sphere:13"
-    gains: str = DEFAULT_GAINS
-    calibration: Path | None = None
-    seed: int = 0
-    device: str = "sim"
-    out: Path = Path("results")
-    run_id: str | None = None
-    noise_n: float | None = None
-    """Taxel white-noise sd, N; None: the fingertip preset's."""
-    fingertip: str = DEFAULT_FINGERTIP
-    """Fingertip preset name or preset file (simulation)."""
-    sample_times_s: tuple[float, ...] = SAMPLE_TIMES_S
-    material_files: tuple[Path, ...] = ()
-    station_file: Path | None = None
-    replay: Path | None = None
-    theta_override: Theta | None = None
-    progress: bool = False
-    command_line: tuple[str, ...] = ()
-    extra_metadata: dict[str, Any] = field(default_factory=dict)
-    """Further run metadata (e.g. a batch's ``trial`` and ``condition``), in the log and
-    in ``summary.json``; keys press sets itself are refused."""
 
 
 @dataclass
@@ -321,15 +289,6 @@ def _replayed_material(cfg: PressConfig) -> str | None:
     return str(material) if material else None
 
 
-def _validate(cfg: PressConfig) -> None:
-    check_float("--duration", cfg.duration_s, 0.0, MAX_DURATION_S, lo_open=True, unit="s")
-    if cfg.noise_n is not None:
-        check_float("--noise-n", cfg.noise_n, 0.0, MAX_NOISE_N, unit="N")
-    check_int("--seed", cfg.seed, 0, SEED_MAX)
-    if cfg.run_id is not None:
-        check_run_id(cfg.run_id)
-
-
 def _check_force_limit(target_peak: float, max_force: float, what: str) -> None:
     """Refuse a target whose peak is above the maximum force, before anything moves."""
     if target_peak > max_force:
@@ -375,12 +334,6 @@ def _controller(
         ) from None
 
 
-def _fingertip(cfg: PressConfig) -> FingertipParams:
-    """The preset, with ``--noise-n`` applied when given."""
-    tip = load_fingertip(cfg.fingertip)
-    return tip if cfg.noise_n is None else tip.with_noise(cfg.noise_n)
-
-
 def run_press(cfg: PressConfig) -> PressResult:
     """Run one press and write its folder. Everything is checked before anything moves.
 
@@ -389,9 +342,7 @@ def run_press(cfg: PressConfig) -> PressResult:
     InputError, GainError, MaterialError
         Bad configuration (nothing was started).
     """
-    _validate(cfg)
-    check_output_dir(cfg.out)
-    tip = _fingertip(cfg)
+    tip = check_press_config(cfg)
     replayed = _replayed_material(cfg)
     material = resolve_material(cfg.material or replayed or DEFAULT_MATERIAL, cfg.material_files)
     if replayed is not None and material.name != replayed:
