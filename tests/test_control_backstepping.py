@@ -226,6 +226,9 @@ def test_inner_loop_stabilises_1d():
     assert decay == pytest.approx(eps_star * mu1, rel=0.05)
 
 
+# slow: a 3-D spectrum fit (~5 s here); the default tier keeps the 1-D case above and the
+# 3-D inner loop inside every closed-loop press (test_press)
+@pytest.mark.slow
 def test_inner_loop_stabilises_3d_rectangle():
     # Ω = [0, 10] × [−10, 10] × [−8, 8] mm, φ_e = 0 on the support and the lateral sides.
     delta, width, height = 10.0, 20.0, 16.0

@@ -35,9 +35,9 @@ the other four Table II materials are pressed in the slow tier (each 17 s press 
 seconds of wall time)."""
 
 
-def _table2(*fast: str) -> list:
-    """TABLE2 as parameters, the materials not in ``fast`` marked slow."""
-    return [pytest.param(n, marks=[] if n in fast else [pytest.mark.slow]) for n in TABLE2]
+def _table2() -> list:
+    """TABLE2 as parameters, the materials not in :data:`FAST` marked slow."""
+    return [pytest.param(n, marks=[] if n in FAST else [pytest.mark.slow]) for n in TABLE2]
 
 
 class _Runs(dict):
@@ -57,7 +57,7 @@ def table2_runs(tmp_path_factory):
     return _Runs(tmp_path_factory.mktemp("table2"))
 
 
-@pytest.mark.parametrize("name", _table2(*FAST))
+@pytest.mark.parametrize("name", _table2())
 def test_closed_loop_tracks_force_within_five_percent(name, table2_runs):
     result = table2_runs[name]
     s = result.summary
@@ -70,7 +70,7 @@ def test_closed_loop_tracks_force_within_five_percent(name, table2_runs):
             assert row["cde_dist_mm"] < 1.0, row
 
 
-@pytest.mark.parametrize("name", _table2(*FAST))
+@pytest.mark.parametrize("name", _table2())
 def test_every_run_folder_has_log_report_and_summary(name, table2_runs):
     run_dir = table2_runs[name].run_dir
     for file in ("run.mcap", "report.png", "summary.json"):
@@ -224,7 +224,7 @@ def test_a_killed_press_leaves_a_readable_log(tmp_path):
 
 
 # the stiff glass tube in the slow tier, the foam (pressed by the default tier anyway) here
-@pytest.mark.parametrize("name", _table2("nano-foam"))
+@pytest.mark.parametrize("name", ["nano-foam", pytest.param("glass-tube", marks=pytest.mark.slow)])
 def test_replay_reproduces_a_simulated_runs_metrics_exactly(name, table2_runs, tmp_path):
     source = table2_runs[name]
     replay = run_press(

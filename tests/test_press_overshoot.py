@@ -37,6 +37,8 @@ TABLE2 = (
     "thin-porcelain",
 )
 FRAME_S = 1.0 / 60.0
+FAST = ("nano-foam", "glass-tube")
+"""A soft and a stiff material in the default tier; the other four in the slow tier."""
 
 
 def _instrumented(record: list[tuple[float, float]]):
@@ -60,7 +62,9 @@ def _instrumented(record: list[tuple[float, float]]):
     return make
 
 
-@pytest.mark.parametrize("name", TABLE2)
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=[] if n in FAST else [pytest.mark.slow]) for n in TABLE2]
+)
 def test_a_step_to_the_maximum_force_overshoots_by_at_most_one_frame_of_ramp(
     name, tmp_path, monkeypatch
 ):

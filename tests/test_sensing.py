@@ -293,6 +293,9 @@ def test_taxel_forces_conserve_the_resultant(layout):
     assert errs[0] > 100 * errs[1] and errs[2] < 1e-10, errs
 
 
+# slow: a grid-refinement study up to 79×79 (~2–4 s here); the default tier keeps the
+# second-order convergence of the taxel forces above
+@pytest.mark.slow
 def test_sum_of_taxel_forces_converges_to_the_hertz_resultant(layout):
     # The Hertz pressure's edge makes the error depend on where the nodes fall: average
     # over fingertip positions, then the error must shrink with the spacing.
