@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from catchctl import __version__
+import catchctl
 from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.errors import (
@@ -54,7 +54,7 @@ MaterialFiles = Annotated[
 
 def _version(value: bool) -> None:
     if value:
-        typer.echo(f"catchctl {__version__}")
+        typer.echo(f"catchctl {catchctl.__version__}")
         raise typer.Exit()
 
 
@@ -142,7 +142,8 @@ def simulate_cmd(
     every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
     seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
     noise_n: Annotated[
-        float | None, typer.Option("--noise-n", help="Taxel force noise sd, N (default 0).")
+        float | None,
+        typer.Option("--noise-n", help="Taxel force noise sd, N.", show_default="0"),
     ] = None,
     fingertip: Annotated[
         str | None,
@@ -267,7 +268,9 @@ def press_cmd(
         float | None,
         typer.Option(
             "--noise-n",
-            help="Simulated taxel force noise sd, N (0 to 10; default: the preset's).",
+            help="Simulated taxel force noise sd, N (0 to 10).",
+            # a "[default: ...]" written into the help is eaten as rich markup
+            show_default="the preset's",
             metavar="N",
         ),
     ] = None,
@@ -282,8 +285,7 @@ def press_cmd(
     Writes OUT/RUN-ID/ with run.mcap, report.png and summary.json. Ctrl-C, SIGTERM and
     SIGHUP retract, close the log and write the summary (exit 130, 143, 129).
     """
-    from catchctl.runtime.press import DEFAULT_MATERIAL, PressConfig, run_press
-    from catchctl.runtime.signals import terminate_like_interrupt
+    from catchctl.runtime.press_config import DEFAULT_MATERIAL, PressConfig, check_press_config
 
     if material is None and not as_json:
         if device == "replay":
@@ -310,6 +312,13 @@ def press_cmd(
         progress=True,
         command_line=tuple(sys.argv),
     )
+    # the checks that need no numerics come before the numerics are imported (~0.5 s),
+    # so that bad options are answered at once; run_press repeats them (it is also
+    # called from Python), which costs microseconds
+    check_press_config(cfg)
+    from catchctl.runtime.press import run_press
+    from catchctl.runtime.signals import terminate_like_interrupt
+
     with terminate_like_interrupt():
         result = run_press(cfg)
     for w in result.warnings:
