@@ -460,10 +460,12 @@ class RealmanArm:
             if why is not None:
                 self.safety_event = f"arm: servo refused to leave the workspace: {why}"
                 return
-            t_send = self._clock()
             try:
                 with self._lock:
                     code = arm.rm_movep_canfd(self.geometry.sdk_pose(d), follow)
+                    # timed when the send has returned: however long the thread waited
+                    # for the lock or was descheduled, the next send is a period later
+                    t_send = self._clock()
             except Exception as exc:  # an SDK crash is a fault like a bad return code
                 code, detail = None, f"raised {exc!r}"
             else:
