@@ -183,11 +183,12 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
                 else:
                     t_long = timed(r, long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
+    # the other load is read off the probes alone (their CPU over their wall time)
+    other = _other_load(cpu_total, time.perf_counter() - t_start, cores)
     # a worker is a fresh interpreter: it pays every import the probes, run in this
     # already warm process, did not (the first probe only sees what was still missing)
     startup = max(startup, _fresh_worker_cpu_s(firsts))
-    wall = time.perf_counter() - t_start
-    return Measurement(fixed, per_s, startup, _other_load(cpu_total, wall, cores), cores, wall)
+    return Measurement(fixed, per_s, startup, other, cores, time.perf_counter() - t_start)
 
 
 _WORKER_IMPORTS = {
