@@ -326,11 +326,6 @@ class Mechanics:
         return REFERENCE_CONTACT_RADIUS_MM * (1 + 2 * float(self.poisson))
 
     @property
-    def structural(self) -> bool:
-        """True for a structure given by its face stiffness rather than a modulus."""
-        return self.face_stiffness_n_mm3 is not None
-
-    @property
     def indentation_modulus(self) -> float:
         """E* = E/(1 − ν²), MPa; for a structure, ``2 K ℓ tanh(δ/ℓ)`` (its bulk's E*)."""
         if self.face_stiffness_n_mm3 is not None:

@@ -452,7 +452,7 @@ class ViscoelasticPlant:
         return -self._kappa(c[0]) * layer_history
 
     # -- stepping --------------------------------------------------------------------
-    def _plan(self, level: float, corners: bool = True) -> list[Coefficients] | None:
+    def _plan(self, level: float, corners: bool = True) -> Coefficients | None:
         """The coefficients of this step, or None for a self-starting (extrapolated) step.
 
         A corner is where the input's slope jumps: its second difference is more than
@@ -460,7 +460,7 @@ class ViscoelasticPlant:
         program's curvature changes slowly, a ramp's end does not).
         """
         if self.scheme != "bdf2":
-            return [SCHEMES[self.scheme]]
+            return SCHEMES[self.scheme]
         if not self._history:
             return None
         x = [*self._inputs, level]
@@ -472,7 +472,7 @@ class ViscoelasticPlant:
                 bend
             ) > 4.0 * abs(bend_before):
                 return None
-        return [SCHEMES["bdf2"]]
+        return SCHEMES["bdf2"]
 
     def _remember(self, level: float) -> None:
         self._inputs = [*self._inputs[-2:], level]
@@ -496,7 +496,7 @@ class ViscoelasticPlant:
         self._steps += 1
 
     def _extrapolated(
-        self, one_step: Callable[[Coefficients, float], None], midpoint: bool
+        self, one_step: Callable[[Coefficients, float], None], midpoint: bool, unilateral: bool
     ) -> None:
         """Richardson-extrapolated backward Euler, ``2·BE(dt/2)∘BE(dt/2) − BE(dt)``.
 
@@ -505,6 +505,7 @@ class ViscoelasticPlant:
         ``one_step(c, w)`` steps with the input a fraction ``w`` of the way from the last
         one to the new one: at a corner the half step takes the midpoint (the input is
         piecewise linear between samples); after a reset the new value (a step input).
+        ``unilateral``: the blend of two contact steps is clipped to ``t ≥ 0``.
         """
         saved = self._save()
         one_step(_BE, 1.0)
@@ -517,7 +518,7 @@ class ViscoelasticPlant:
         a_then, traction_then, layer_then, face_then, steps = saved
         self._state.restore((a, a_then))
         self.traction, self._traction_prev = traction, traction_then
-        if self._indenting:
+        if unilateral:
             self.traction = np.maximum(traction, 0.0)
         self.layer_traction, self._layer_prev = layer, layer_then
         self._face_now, self._face_prev = face, face_then
@@ -543,7 +544,6 @@ class ViscoelasticPlant:
         q = np.broadcast_to(np.asarray(traction, dtype=float), self.traction.shape)
         q = np.where(self.grid.mask, q, 0.0)
         q_last = self.traction
-        self._indenting = False
 
         def one_step(c: Coefficients, w: float) -> None:
             q_now = q if w == 1.0 else q_last + w * (q - q_last)
@@ -558,9 +558,9 @@ class ViscoelasticPlant:
         # trade BDF2's error for the extrapolated step's on most steps
         plan = self._plan(float(q.sum()), corners=False)
         if plan is None:
-            self._extrapolated(one_step, midpoint=self._history)
+            self._extrapolated(one_step, midpoint=self._history, unilateral=False)
         else:
-            one_step(plan[0], 1.0)
+            one_step(plan, 1.0)
             self._history = True
         self._remember(float(q.sum()))
 
@@ -580,7 +580,6 @@ class ViscoelasticPlant:
         """
         gap = self._gap(template, centre_yz)
         depth_last = self._inputs[-1] if self._inputs else float(depth_mm)
-        self._indenting = True
         iterations = [0]
 
         def one_step(c: Coefficients, w: float) -> None:
@@ -589,10 +588,10 @@ class ViscoelasticPlant:
 
         plan = self._plan(float(depth_mm))
         if plan is None:
-            self._extrapolated(one_step, midpoint=self._history)
+            self._extrapolated(one_step, midpoint=self._history, unilateral=True)
             self._active = self.traction[self.grid.mask] > 0
         else:
-            one_step(plan[0], 1.0)
+            one_step(plan, 1.0)
             self._history = True
         self._remember(float(depth_mm))
         return ContactResult(self._active, iterations[0])
