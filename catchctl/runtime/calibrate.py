@@ -65,6 +65,7 @@ from catchctl.identification.face_only import (
     reconstruction_bias,
     traction_inverse,
 )
+from catchctl.identification.layer_fit import LayerFit, LayerRowBlock, LayerStep, fit_layer
 from catchctl.identification.observer import (
     DEFAULT_FILTER_RATE,
     AdaptiveObserver,
@@ -226,6 +227,8 @@ class RunData:
     channels: tuple[str, ...]
     true_theta: dict[str, float] | None
     threshold_n: float = 0.02
+    true_layer_mm: float | None = None
+    """The simulated sample's contact layer (reporting only), mm."""
 
     @property
     def has_field(self) -> bool:
@@ -272,6 +275,10 @@ class Identification:
     face: FaceFit | None = None
     noise_var: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
+    layer_mm: float | None = None
+    """The contact layer's thickness ``h`` (contact-layer reading), mm; None otherwise."""
+    layer_halfwidth: float = math.nan
+    layer: LayerFit | None = None
 
 
 @dataclass
@@ -342,6 +349,16 @@ class CalibrationResult:
                 err = f"{(th - tt) / abs(tt):>+8.2%}" if ident.identified[i] else f"{'—':>8}"
                 line += f" {tt:>12.5g} {err}"
             out.append(line + mark)
+        if ident.layer_mm is not None:
+            line = (
+                f"{'h':<8}{ident.layer_mm:>14.5g} {ident.layer_halfwidth:>11.3g} "
+                f"{ident.layer_halfwidth / abs(ident.layer_mm):>7.1%}"
+            )
+            true_h = next((r.true_layer_mm for r in self.runs if r.true_layer_mm), None)
+            if self.true_theta is not None and true_h is not None:
+                line += " " * (13 if ident.theta_online is not None else 0)
+                line += f" {true_h:>12.5g} {(ident.layer_mm - true_h) / true_h:>+8.2%}"
+            out.append(line + "  (contact layer, mm)")
         out.append("units: ε mm²/s, a1 mm³/(N·s), a2 mm³/N, λ 1/s")
         out.extend(ident.notes)
         out.extend(self.verdict)
@@ -378,6 +395,8 @@ class CalibrationResult:
             "pe": None if ident.pe is None else ident.pe.to_dict(),
             "identifiability": ident.identifiability,
             "identified": [bool(v) for v in ident.identified],
+            "contact_layer_mm": ident.layer_mm,
+            "contact_layer_halfwidth_95": None if ident.layer_mm is None else ident.layer_halfwidth,
             "trustworthy": self.trustworthy,
             "verdict": self.verdict,
             "runs": [r.describe() for r in self.runs],
@@ -527,6 +546,7 @@ def load_replay(path: Path, material: Material) -> RunData:
         layout=layout,
         channels=tuple(station.get("channels", ())),
         true_theta=run.get("true_theta"),
+        true_layer_mm=run.get("true_contact_layer_mm"),
         threshold_n=float(meta.get("sensor_threshold_n", 0.02)),
     )
 
@@ -648,6 +668,7 @@ def _record_run(
         "channel": channel,
         "channels_recorded": list(info.channels),
         "true_theta": info.metadata.get("true_theta"),
+        "true_contact_layer_mm": info.metadata.get("contact_layer_mm"),
         "duration_s": program.duration_s,
         "limits": {
             "max_force_n": material.limits.max_force_n,
@@ -669,6 +690,7 @@ def _record_run(
         layout=info.taxels,
         channels=tuple(info.channels),
         true_theta=info.metadata.get("true_theta"),
+        true_layer_mm=info.metadata.get("contact_layer_mm"),
         threshold_n=float(info.metadata.get("sensor_threshold_n", 0.02)),
     )
 
@@ -680,6 +702,22 @@ def _same_grid(a: Grid, b: Grid) -> bool:
     return a.describe() == b.describe()
 
 
+def _field_regressor(
+    runs: Sequence[RunData], force_source: str, noise_var: float, gate_n: float | None
+) -> FieldRegressor:
+    grid = runs[0].grid
+    weights = (
+        SensorModel(runs[0].layout, grid).force_weights() if force_source == "taxels" else None
+    )
+    return FieldRegressor(
+        grid,
+        force_source,  # type: ignore[arg-type]
+        weights,
+        force_noise_var=noise_var if force_source == "taxels" and noise_var > 0 else None,
+        gate_n=gate_n,
+    )
+
+
 def _full_field(
     runs: Sequence[RunData],
     force_source: str,
@@ -689,31 +727,9 @@ def _full_field(
     noise_var: float,
     gate_n: float | None = None,
 ) -> tuple[AdaptiveObserver, BatchResult]:
-    grid = runs[0].grid
-    weights = (
-        SensorModel(runs[0].layout, grid).force_weights() if force_source == "taxels" else None
-    )
-    reg = FieldRegressor(
-        grid,
-        force_source,  # type: ignore[arg-type]
-        weights,
-        force_noise_var=noise_var if force_source == "taxels" and noise_var > 0 else None,
-        gate_n=gate_n,
-    )
+    reg = _field_regressor(runs, force_source, noise_var, gate_n)
     obs = AdaptiveObserver(reg, rate=filter_rate)
-    windows = [r.window_frames(every) for r in runs]
-    samples = [[reg.sample(f) for f in w] for w in windows]
-    for r, s in zip(runs, samples, strict=True):
-        if r.window_start_s == 0.0:
-            # A run starts at rest: the force there is 0, whatever the taxels' noise reads.
-            # (Its noisy reading would enter ψ₃'s initial-condition term, which weighs it
-            # by τe^{−L′τ} for seconds.)
-            first = s[0]
-            s[0] = type(first)(
-                first.phi,
-                np.zeros_like(first.force),
-                None if first.noise_var is None else np.zeros_like(first.force),
-            )
+    windows, samples = _field_samples(runs, reg, every)
     for w, s in zip(windows, samples, strict=True):
         obs.add_block(s[0], w[0].t)
     k_max = max(len(w) for w in windows)
@@ -761,6 +777,10 @@ def identify(
     noise_var = estimate_taxel_noise(np.concatenate(forces), np.concatenate(active))
     timings: dict[str, float] = {}
     if channel == "field":
+        if material.contact_layer_mm is not None:
+            return _identify_field_layer(
+                runs, force_source, filter_rate, block_s, noise_var, timings
+            )
         return _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
     return _identify_face(runs, material, noise_var, block_s, timings)
 
@@ -830,6 +850,142 @@ def _identify_field(
         batch=res,
         noise_var=noise_var,
         timings=timings,
+    )
+
+
+_ONLINE_EVERY_S = 0.25
+
+
+def _field_samples(
+    runs: Sequence[RunData], reg: FieldRegressor, every: int
+) -> tuple[list[list[SensorFrame]], list[list[Any]]]:
+    windows = [r.window_frames(every) for r in runs]
+    samples = [[reg.sample(f) for f in w] for w in windows]
+    for r, s in zip(runs, samples, strict=True):
+        if r.window_start_s == 0.0:
+            # A run starts at rest: the force there is 0, whatever the taxels' noise reads.
+            # (Its noisy reading would enter ψ₃'s initial-condition term, which weighs it
+            # by τe^{−L′τ} for seconds.)
+            first = s[0]
+            s[0] = type(first)(
+                first.phi,
+                np.zeros_like(first.force),
+                None if first.noise_var is None else np.zeros_like(first.force),
+            )
+    return windows, samples
+
+
+def _layer_full_field(
+    runs: Sequence[RunData],
+    force_source: str,
+    filter_rate: float,
+    block_s: float,
+    every: int,
+    noise_var: float,
+    gate_n: float | None = None,
+    online: bool = False,
+) -> tuple[LayerFit, list[LayerStep], tuple[np.ndarray, np.ndarray]]:
+    """The contact-layer reading's fit (layer_fit.py), with θ̂(t) when ``online``."""
+    grid = runs[0].grid
+    reg = _field_regressor(runs, force_source, noise_var, gate_n)
+    windows, samples = _field_samples(runs, reg, every)
+    blocks = [LayerRowBlock(reg, filter_rate, s[0], b) for b, s in enumerate(samples)]
+    steps: list[LayerStep] = []
+    hist_t: list[float] = []
+    hist: list[np.ndarray] = []
+    theta: np.ndarray | None = None
+    next_t = _ONLINE_EVERY_S
+    k_max = max(len(w) for w in windows)
+    for k in range(1, k_max):
+        for b, w in enumerate(windows):
+            if k < len(w):
+                steps.append(blocks[b].advance(w[k].t - w[0].t, samples[b][k]))
+        now = max(blk.elapsed for blk in blocks)
+        if online and now >= next_t:
+            next_t += _ONLINE_EVERY_S
+            try:
+                theta = fit_layer(steps, grid.hx, block_s, theta, covariance=False).theta
+            except (CalibrationError, np.linalg.LinAlgError, ValueError):
+                continue  # not excited yet
+            hist_t.append(now)
+            hist.append(theta.copy())
+    fit = fit_layer(steps, grid.hx, block_s)
+    return fit, steps, (np.asarray(hist_t), np.array(hist).reshape(-1, 5))
+
+
+def _identify_field_layer(
+    runs: Sequence[RunData],
+    force_source: str,
+    filter_rate: float,
+    block_s: float,
+    noise_var: float,
+    timings: dict[str, float],
+) -> Identification:
+    """Full field under the contact-layer reading: θ and the layer ``h`` (layer_fit.py)."""
+    t0 = time.perf_counter()
+    fit, _, (hist_t, hist) = _layer_full_field(
+        runs, force_source, filter_rate, block_s, 1, noise_var, online=True
+    )
+    timings["layer_fit_s"] = time.perf_counter() - t0
+    half, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 2, noise_var)
+    statistical = fit.halfwidth.copy()
+    systematic = discretisation_error(fit.theta, half.theta)
+    if force_source == "taxels":
+        gate = 2.0 * max(r.threshold_n for r in runs)
+        gated, _, _ = _layer_full_field(
+            runs, force_source, filter_rate, block_s, 1, noise_var, gate
+        )
+        systematic = systematic + np.abs(fit.theta - gated.theta)
+    halfwidth = statistical + systematic
+    # PE of θ with h fitted beside it: the Schur complement of h in the information
+    info = fit.information
+    schur = info[:4, :4] - np.outer(info[:4, 4], info[4, :4]) / max(info[4, 4], 1e-300)
+    duration = max(r.window_frames()[-1].t - r.window_frames()[0].t for r in runs)
+    pe = pe_report(schur, None, duration_s=duration, alive=np.ones(4, dtype=bool))
+    src = "taxels" if force_source == "taxels" else "field"
+    notes = []
+    if src == "taxels":
+        notes.append(
+            f"force noise from the data: σ = {math.sqrt(noise_var):.3g} N per taxel "
+            "(removed from the face rows' Gramian: errors-in-variables correction)"
+            if noise_var > 0
+            else "force noise from the data: none detected"
+        )
+    notes.append(
+        "contact-layer reading: the interior rows give ε, λ; the face rows, bilinear in "
+        "θ, give a1, a2 and the layer h (Gauss–Newton on the rows' Gramians, "
+        "docs/model.md §8)"
+    )
+    notes.append(
+        "95 % intervals: block-sandwich covariance over "
+        f"{fit.n_blocks} blocks of {block_s:g} s (t, {fit.dof} dof) plus the sampling term "
+        "|θ̂(T) − θ̂(2T)|/3"
+        + (" and the taxel-gate term |θ̂(gate) − θ̂(2·gate)|" if src == "taxels" else "")
+    )
+    err = np.tile(fit.residual_rms, (max(hist_t.size, 1), 1))
+    return Identification(
+        channel="field",
+        force_source=src,
+        theta_online=hist[-1, :4].copy() if hist.size else None,
+        theta=fit.theta[:4].copy(),
+        halfwidth=halfwidth[:4],
+        statistical_halfwidth=statistical[:4],
+        systematic=systematic[:4],
+        pe=pe,
+        history_t=hist_t if hist_t.size else np.array([0.0]),
+        history_theta=hist[:, :4] if hist.size else fit.theta[None, :4],
+        history_error=err,
+        identified=np.ones(4, dtype=bool),
+        identifiability=(
+            "all four parameters and the contact layer h (ε, λ from every node below the "
+            "face, a1, a2, h from the contact-face rows where the force acts)"
+        ),
+        notes=notes,
+        noise_var=noise_var,
+        timings=timings,
+        layer_mm=float(fit.theta[4]),
+        layer_halfwidth=float(halfwidth[4]),
+        layer=fit,
     )
 
 
@@ -1199,8 +1355,11 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
             channel=ident.channel,
             force_source=ident.force_source,
             estimator=(
-                "batch least squares (group-weighted, errors-in-variables corrected) on the "
-                "stacked rows; adaptive observer beside it"
+                "Gauss–Newton on the contact-layer reading's interior and face rows "
+                "(group-weighted, errors-in-variables corrected), θ̂(t) online beside it"
+                if ident.channel == "field" and ident.layer_mm is not None
+                else "batch least squares (group-weighted, errors-in-variables corrected) on "
+                "the stacked rows; adaptive observer beside it"
                 if ident.channel == "field"
                 else "output-error fit of the PDE copy to the contact face"
             ),
@@ -1219,6 +1378,7 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
             if ident.theta_online is None
             else dict(zip(PARAM_NAMES, ident.theta_online.tolist(), strict=True)),
             extra={"calibration_log": str(result.log_path), "verdict": verdict},
+            contact_layer_mm=ident.layer_mm,
         )
         # the previous calibration is kept, never silently replaced (calibration_file.py)
         with deferred_signals():

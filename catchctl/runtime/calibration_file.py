@@ -101,6 +101,8 @@ class CalibrationRecord:
     created_utc : str
     extra : dict
         Anything else (kept verbatim).
+    contact_layer_mm : float or None
+        See the attribute.
     """
 
     material: str
@@ -117,6 +119,9 @@ class CalibrationRecord:
     created_utc: str
     theta_online: dict[str, float] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    contact_layer_mm: float | None = None
+    """The identified contact layer ``h`` (contact-layer reading, docs/model.md §1), mm;
+    None for a calibration of the face-traction reading."""
 
     def to_toml(self) -> str:
         """The file's text."""
@@ -132,11 +137,14 @@ class CalibrationRecord:
             "software_version": self.software_version,
             "created_utc": self.created_utc,
             "units": {k: UNITS[k] for k in ("epsilon", "a1", "a2", "lambda")},
+            "reading": "traction" if self.contact_layer_mm is None else "contact-layer",
             "theta": self.theta.as_dict(),
             "halfwidth_95": {k: _finite(v) for k, v in self.halfwidth.items()},
             "pe": _clean(self.pe),
             "runs": [_clean(r) for r in self.runs],
         }
+        if self.contact_layer_mm is not None:
+            doc["contact_layer_mm"] = float(self.contact_layer_mm)
         if self.theta_online is not None:
             doc["theta_online"] = {k: _finite(v) for k, v in self.theta_online.items()}
         if self.extra:
@@ -244,6 +252,12 @@ def read_text(text: str, source: str) -> CalibrationRecord:
     material = doc.get("material")
     if not isinstance(material, str) or not material:
         raise InputError(f"{source}: no material")
+    layer = doc.get("contact_layer_mm")
+    if layer is not None:
+        if isinstance(layer, bool) or not isinstance(layer, int | float):
+            raise InputError(f"{source}: contact_layer_mm must be a number (mm), got {layer!r}")
+        if not (math.isfinite(float(layer)) and float(layer) > 0):
+            raise InputError(f"{source}: contact_layer_mm must be > 0 mm, got {layer!r}")
 
     def num(d: Any) -> dict[str, float]:
         return {str(k): float(v) for k, v in (d or {}).items()}
@@ -263,4 +277,5 @@ def read_text(text: str, source: str) -> CalibrationRecord:
         created_utc=str(doc.get("created_utc", "")),
         theta_online=num(doc["theta_online"]) if "theta_online" in doc else None,
         extra=dict(doc.get("extra", {})),
+        contact_layer_mm=None if layer is None else float(layer),
     )

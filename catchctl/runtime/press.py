@@ -257,10 +257,11 @@ class _Log:
             )
 
 
-def _theta_for(cfg: PressConfig, material: Material) -> tuple[Theta, str, list[str]]:
-    """θ̂ for the controller, where it came from, and warnings about it."""
+def _theta_for(cfg: PressConfig, material: Material) -> tuple[Theta, str, list[str], float | None]:
+    """θ̂ for the controller, where it came from, warnings about it, and the contact layer
+    ``h`` the controller's model uses (None under the face-traction reading)."""
     if cfg.theta_override is not None:
-        return cfg.theta_override, "given", []
+        return cfg.theta_override, "given", [], material.contact_layer_mm
     if cfg.calibration is not None:
         from catchctl.runtime.calibration_file import read_calibration
 
@@ -269,14 +270,26 @@ def _theta_for(cfg: PressConfig, material: Material) -> tuple[Theta, str, list[s
             raise InputError(
                 f"{cfg.calibration}: calibration is for {record.material}, not {material.name}"
             )
+        calibrated = "traction" if record.contact_layer_mm is None else "contact-layer"
+        if calibrated != material.reading:
+            raise InputError(
+                f"{cfg.calibration}: calibrated for the {calibrated} reading of the PDE, but "
+                f"the plant model is the {material.reading} reading (docs/model.md §1); "
+                "run catchctl calibrate again"
+            )
         warnings = []
         if not record.trustworthy:
             warnings.append(
                 f"{cfg.calibration} is marked not trustworthy (its data were not "
                 "persistently exciting): θ̂ may be far off"
             )
-        return record.theta, f"calibration {cfg.calibration}", warnings
-    return material.theta, "material library", []
+        return (
+            record.theta,
+            f"calibration {cfg.calibration}",
+            warnings,
+            record.contact_layer_mm,
+        )
+    return material.theta, "material library", [], material.contact_layer_mm
 
 
 def _replayed_material(cfg: PressConfig) -> str | None:
@@ -307,7 +320,13 @@ def _profile_peak(profile: Any, duration_s: float) -> float:
 
 
 def _controller(
-    material: Material, theta: Theta, theta_source: str, template: Any, gains: Any, targets: Any
+    material: Material,
+    theta: Theta,
+    theta_source: str,
+    template: Any,
+    gains: Any,
+    targets: Any,
+    contact_layer_mm: float | None,
 ) -> PressController:
     """The press controller; numerics it cannot handle become a message naming θ's source."""
     try:
@@ -317,7 +336,7 @@ def _controller(
             template,
             gains,
             targets,
-            contact_layer_mm=material.contact_layer_mm,
+            contact_layer_mm=contact_layer_mm,
         )
     except InputError as exc:
         if "boundary kernel" not in str(exc):
@@ -350,7 +369,7 @@ def run_press(cfg: PressConfig) -> PressResult:
     check_material(material)
     gains = parse_gains(cfg.gains)
     template = parse_template(cfg.template)
-    theta, theta_source, warnings = _theta_for(cfg, material)
+    theta, theta_source, warnings, layer = _theta_for(cfg, material)
     if cfg.calibration is not None and cfg.theta_override is None:
         check_theta(theta, f"{cfg.calibration}", prefix="[theta] ")
     if cfg.target_force_n is not None:
@@ -374,6 +393,7 @@ def run_press(cfg: PressConfig) -> PressResult:
         template,
         gains,
         PressTargets(profile, target, material.limits.max_depth_mm),
+        layer,
     )
     if not controller.reachable:
         warnings.append(
