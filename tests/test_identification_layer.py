@@ -7,6 +7,7 @@ finite-difference Jacobian, and the face-traction row the layer's row must reduc
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -92,3 +93,103 @@ def test_taxel_forces_foam_within_5_percent_and_intervals_cover():
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth)
     assert abs(ident.layer_mm - mat.contact_layer_mm) <= ident.layer_halfwidth
     assert ident.noise_var > 0
+
+
+# -- the contact face alone -------------------------------------------------------------
+
+
+def _plant_face(mat, grid, dt, patch, amplitude):
+    from catchctl.model.plant import ViscoelasticPlant
+
+    plant = ViscoelasticPlant(grid, mat.theta, dt=dt, contact_layer_mm=mat.contact_layer_mm)
+    out = [plant.face_phi.copy()]
+    for a in amplitude[1:]:
+        plant.step_traction(a * patch)
+        out.append(plant.face_phi.copy())
+    return np.array(out)
+
+
+def test_layered_pde_copy_converges_to_the_plant():
+    """The copy integrates the reading's semi-discrete PDE exactly (FOH traction); the
+    plant's BDF2 trajectory must approach it as its step shrinks."""
+    from catchctl.identification.face_only import LayerModalPlant
+
+    mat = LAYERED.get("nano-foam")
+    grid = mat.sample.grid(**{"lateral_spacing_mm": 4.0, "depth_cells": 6})
+    y, z = grid.face_coordinates()
+    patch = np.exp(-(y**2 + z**2) / 8.0)
+    copy = LayerModalPlant(grid)
+    theta = np.r_[mat.theta.as_array(), mat.contact_layer_mm]
+    errors = []
+    for dt in (1e-3, 2.5e-4):
+        times = np.arange(round(0.6 / dt) + 1) * dt
+        amplitude = 0.01 * (1 - np.cos(2 * np.pi * times / 0.5)) * np.minimum(times / 0.1, 1)
+        face = _plant_face(mat, grid, dt, patch, amplitude)
+        modes = copy.face_response(theta, times, copy.to_modes(amplitude[:, None, None] * patch))
+        errors.append(np.abs(copy.from_modes(modes) - face).max() / np.abs(face).max())
+    assert errors[0] < 2e-4, errors
+    assert errors[1] < errors[0] / 2.5, errors
+
+
+def test_compact_traction_recovers_a_compact_contact_exactly():
+    """A traction of the family, seen through the taxel cells, is given back exactly."""
+    from catchctl.identification.face_only import compact_traction
+    from catchctl.sensing.sensor_model import SensorModel
+
+    mat = LAYERED.get("nano-foam")
+    station = SimulatedStation(mat, SimulatorConfig())
+    grid = station.grid
+    weights = SensorModel(station.info.taxels, grid).force_weights()
+    y, z = grid.face_coordinates()
+    radii = np.array([3.0, 4.5, 6.0])
+    true = np.array(
+        [0.05 * np.clip(1 - (y**2 + z**2) / a**2, 0, None) ** m for a, m in ((4.5, 0.75), (6, 1))]
+    )
+    forces = (weights @ true.reshape(2, -1).T).T
+    got = compact_traction(forces, weights, grid, radii_mm=radii, centre_yz=(0.0, 0.0))
+    np.testing.assert_allclose(got, true, rtol=1e-9, atol=1e-12)
+    # with the centre estimated from the forces (the taxel array is not symmetric)
+    est = compact_traction(forces, weights, grid)
+    assert np.abs(est - true).max() < 0.05 * true.max()
+    assert not compact_traction(np.zeros_like(forces), weights, grid).any()
+
+
+# slow: three face fits with their bootstraps (~25 s of CPU); the default tier keeps the
+# copy's convergence and the reconstruction, and test_calibrate_cli's face channel
+@pytest.mark.slow
+def test_contact_face_foam_intervals_cover_the_truth():
+    """The contact face alone (taxel forces and compressions with noise) on the coarse
+    grid: θ and h inside their 95 % intervals, h reported."""
+    from catchctl.sensing.sensor_model import SensorModel
+
+    mat, clean = _runs("nano-foam", ("multisine", "chirp", "step"), 4.0, 60.0)
+    runs = []
+    for i, run in enumerate(clean):
+        rng = np.random.default_rng(1000 + i)
+        sensor = SensorModel(
+            run.layout,
+            run.grid,
+            noise_n=0.01,
+            quantum_n=0.01,
+            displacement_noise_mm=0.002,
+            rate_hz=60.0,
+            field_channel=True,
+        )
+        frames = [
+            sensor.sample(
+                f.t,
+                f.seq,
+                f.field_phi[-1],
+                f.field_force,
+                f.ee_depth,
+                field_phi=f.field_phi,
+                rng=rng,
+            )
+            for f in run.frames
+        ]
+        runs.append(dataclasses.replace(run, frames=frames))
+    ident = identify(runs, mat, "face")
+    true = mat.theta.as_array()
+    assert ident.layer_mm is not None
+    assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
+    assert abs(ident.layer_mm - mat.contact_layer_mm) <= ident.layer_halfwidth

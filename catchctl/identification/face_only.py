@@ -44,7 +44,7 @@ Covariance: a sandwich over time blocks of the residuals, as for the regression
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,16 +62,21 @@ from catchctl.model.solvers import _dirichlet_eigenvalues, dst_matrix
 __all__ = [
     "FaceData",
     "FaceFit",
+    "LayerModalPlant",
     "ModalPlant",
     "cell_inverse",
+    "compact_traction",
     "denoise_taxel_forces",
     "face_data",
     "fit_face",
+    "reconstruct",
     "reconstruction_bias",
     "traction_inverse",
 ]
 
 PARAMS = ("epsilon", "a1", "a2", "lambda")
+_LOG_BOX = math.log(1e4)
+_INVALID_RESIDUAL = 1e3
 _SIGNS = np.array([1.0, 1.0, 1.0, -1.0])
 
 
@@ -164,6 +169,82 @@ class ModalPlant:
         return out
 
 
+class LayerModalPlant(ModalPlant):
+    """The PDE copy under the contact-layer reading (docs/model.md §1), integrated exactly.
+
+    Per lateral mode the depth modes ``c`` and the layer's traction ``t_L`` form one
+    linear system driven by the total face traction ``q`` (FOH between frames):
+
+        c'   = κ ⊙ c + a1 g (q − t_L),                     κ = ε μ + λ
+        t_L' = (h/a2) [v_fᵀ((κ − λ) ⊙ c) + s a1 (q − t_L)] − (a1/a2) t_L,
+
+    the bulk's face flux ``(2/hx) a1 t_B`` with ``t_B = q − t_L``, and eq. general1D
+    ``t_L + γ ṫ_L = β h (φ_t − λφ)`` with ``φ_t`` at the face substituted (``β = 1/a1``,
+    ``γ = a2/a1``, ``s = 2/hx``, ``g`` the face source in the depth modes, ``v_f`` their
+    face values). The system is diagonalised per lateral mode and every eigenmode is
+    integrated with the FOH weights: no time step. Its parameters are ``(ε, a1, a2, λ,
+    h)``; the face has no instantaneous response (the layer's force is a state).
+    """
+
+    n_params = 5
+
+    def face_response(
+        self, theta: np.ndarray, times: np.ndarray, traction_modes: np.ndarray
+    ) -> np.ndarray:
+        """Face compression in lateral modes at every frame, from rest at ``times[0]``.
+
+        Parameters
+        ----------
+        theta : array_like
+            ``(ε, a1, a2, λ, h)``, ``h`` in mm.
+        times, traction_modes
+            As :meth:`ModalPlant.face_response`.
+        """
+        eps, a1, a2, lam, h = (float(v) for v in theta)
+        if not all(math.isfinite(v) for v in (eps, a1, a2, lam, h)):
+            raise CalibrationError("the layered PDE copy needs a finite θ")
+        ny, nz = self.eigenvalues.shape[1:]
+        nx = self.eigenvalues.shape[0]
+        src = face_source_scale(self.grid)
+        kappa = (eps * self.eigenvalues + lam).reshape(nx, -1).T  # (modes, nx)
+        m = kappa.shape[0]
+        g = np.broadcast_to(self._g[:, 0, 0], (m, nx))
+        a = np.zeros((m, nx + 1, nx + 1))
+        idx = np.arange(nx)
+        a[:, idx, idx] = kappa
+        a[:, :nx, nx] = -a1 * g
+        a[:, nx, :nx] = (h / a2) * self._vface[None, :] * (kappa - lam)
+        a[:, nx, nx] = -(h / a2) * src * a1 - a1 / a2
+        b = np.zeros((m, nx + 1))
+        b[:, :nx] = a1 * g
+        b[:, nx] = (h / a2) * src * a1
+        lam_a, u = np.linalg.eig(a)
+        if np.abs(lam_a.imag).max(initial=0.0) > 1e-9 * np.abs(lam_a).max(initial=1.0):
+            raise CalibrationError("the layered PDE copy has oscillating modes: θ is invalid")
+        rate = -lam_a.real
+        if not np.all(rate > 0):
+            raise CalibrationError("the layered PDE copy is unstable for this θ")
+        u = u.real
+        drive = np.linalg.solve(u, b[:, :, None])[:, :, 0]  # U⁻¹ b
+        out_row = np.einsum("i,mij->mj", self._vface, u[:, :nx, :])  # face value per eigenmode
+        q = np.asarray(traction_modes, dtype=float).reshape(len(times), m)
+        out = np.empty_like(q)
+        z = np.zeros((m, nx + 1))
+        out[0] = 0.0
+        cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        dts = np.diff(np.asarray(times, dtype=float))
+        for k, dt in enumerate(dts):
+            key = round(float(dt) * 1e9)
+            coeffs = cache.get(key)
+            if coeffs is None:
+                decay, w0, w1 = foh_weights(rate, float(dt))
+                coeffs = cache[key] = (decay, drive * w0, drive * w1)
+            decay, c0, c1 = coeffs
+            z = decay * z + c0 * q[k][:, None] + c1 * q[k + 1][:, None]
+            out[k + 1] = np.einsum("mj,mj->m", out_row, z)
+        return out.reshape(len(times), ny, nz)
+
+
 def traction_inverse(force_weights: sp.sparray, grid: Grid, alpha: float = 1e-4) -> np.ndarray:
     """The smooth least-squares inverse ``R`` with ``t = R F`` (nodes × taxels).
 
@@ -188,6 +269,81 @@ def traction_inverse(force_weights: sp.sparray, grid: Grid, alpha: float = 1e-4)
     full = np.zeros((grid.mask.size, n_taxel))
     full[mask] = r
     return full
+
+
+CONTACT_EXPONENTS = (0.5, 0.75, 1.0)
+"""Pressure profiles ``(1 − r²/a²)^m`` of :func:`compact_traction`: Hertz's half-space
+(``m = 1/2``), a Winkler layer under a sphere (``m = 1``) and between."""
+
+
+def compact_traction(
+    forces: np.ndarray,
+    force_weights: sp.sparray,
+    grid: Grid,
+    exponents: Sequence[float] = CONTACT_EXPONENTS,
+    radii_mm: np.ndarray | None = None,
+    centre_yz: tuple[float, float] | None = None,
+) -> np.ndarray:
+    """Face tractions of a compact contact that explain the taxel forces, frame by frame.
+
+    The smooth inverse (:func:`traction_inverse`) spreads force beyond the contact; under
+    the contact-layer reading the face answers the traction locally, so what it puts
+    below the taxel scale matters (docs/model.md §8). Here every frame's traction is a
+    pressure ``p0 (1 − r²/a²)₊^m`` about the run's force centroid: for each candidate
+    ``(a, m)`` the peak ``p0 ≥ 0`` is the least-squares fit of ``W t`` to the forces, and
+    the candidate with the smallest misfit is kept. A contact model, not a measurement:
+    ``calibrate`` fits with this and with the smooth inverse and counts their
+    difference as a systematic error.
+
+    Parameters
+    ----------
+    forces : ndarray, shape (K, n_taxels)
+        Gated taxel forces, N.
+    force_weights : sparse matrix, shape (n_taxels, ny·nz)
+        ``W`` (mm²).
+    grid : Grid
+    exponents : sequence of float
+        The profiles' exponents ``m``.
+    radii_mm : ndarray, optional
+        Candidate contact radii (default: every 0.1 of the node spacing up to the face's
+        half-diagonal).
+    centre_yz : tuple of float, optional
+        The contact's centre, mm (default: the centroid of the run's forces spread over
+        the nodes by ``Wᵀ``).
+
+    Returns
+    -------
+    ndarray, shape (K, ny, nz)
+        Traction, N/mm².
+    """
+    w = sp.csr_array(force_weights)
+    f = np.asarray(forces, dtype=float)
+    y, z = (c.ravel() for c in grid.face_coordinates())
+    weight = np.asarray(w.T @ f.sum(axis=0)).ravel()
+    if weight.sum() <= 0:
+        return np.zeros((f.shape[0], grid.ny, grid.nz))
+    if centre_yz is None:
+        cy, cz = (weight @ y) / weight.sum(), (weight @ z) / weight.sum()
+    else:
+        cy, cz = centre_yz
+    r2 = (y - cy) ** 2 + (z - cz) ** 2
+    if radii_mm is None:
+        step = 0.1 * min(grid.hy, grid.hz)
+        radii_mm = np.arange(step, math.sqrt(r2.max()) + step, step)
+    shapes = np.array(
+        [np.clip(1.0 - r2 / a**2, 0.0, None) ** m for m in exponents for a in radii_mm]
+    )
+    shapes *= grid.mask.ravel()[None, :]
+    cols = (w @ shapes.T).T  # (candidates, taxels)
+    norm = np.einsum("ij,ij->i", cols, cols)
+    ok = norm > 0
+    shapes, cols, norm = shapes[ok], cols[ok], norm[ok]
+    proj = f @ cols.T  # (K, candidates)
+    peak = np.maximum(proj, 0.0) / norm[None, :]
+    misfit = -(2.0 * peak * proj - peak**2 * norm[None, :])  # ||pC − F||² − ||F||²
+    best = np.argmin(misfit, axis=1)
+    out = peak[np.arange(f.shape[0]), best][:, None] * shapes[best]
+    return out.reshape(f.shape[0], grid.ny, grid.nz)
 
 
 def cell_inverse(force_weights: sp.sparray, grid: Grid) -> np.ndarray:
@@ -258,10 +414,23 @@ def denoise_taxel_forces(forces: np.ndarray, noise_var: float, window: int = 7) 
     return np.maximum(out, 0.0)
 
 
+Reconstruction = np.ndarray | Callable[[np.ndarray], np.ndarray]
+"""Taxel forces → face traction: a linear inverse (nodes × taxels, e.g.
+:func:`traction_inverse`) or a function of the ``(K, n_taxels)`` forces returning
+``(K, ny, nz)`` tractions (e.g. :func:`compact_traction` with its weights bound)."""
+
+
+def reconstruct(inverse: Reconstruction, forces: np.ndarray, grid: Grid) -> np.ndarray:
+    """The tractions ``(K, ny, nz)`` that ``inverse`` gives for the forces ``(K, n)``."""
+    if callable(inverse):
+        return np.asarray(inverse(forces), dtype=float).reshape(len(forces), grid.ny, grid.nz)
+    return (forces @ inverse.T).reshape(len(forces), grid.ny, grid.nz)
+
+
 def face_data(
     frames: Sequence[SensorFrame],
     plant: ModalPlant,
-    inverse: np.ndarray,
+    inverse: Reconstruction,
     taxels: np.ndarray,
     window_start_s: float = 0.0,
     noise_var: float = 0.0,
@@ -284,7 +453,7 @@ def face_data(
     else:
         on = forces > gate_n
     forces = denoise_taxel_forces(np.where(on, forces, 0.0), noise_var)
-    traction = (forces @ inverse.T).reshape(len(frames), g.ny, g.nz)
+    traction = reconstruct(inverse, forces, g)
     disp = np.array([f.taxel_displacement for f in frames], dtype=float)[:, taxels]
     start = int(np.searchsorted(t - t[0], window_start_s - 1e-9))
     return FaceData(t, plant.to_modes(traction), disp, start)
@@ -296,18 +465,19 @@ class FaceFit:
 
     Attributes
     ----------
-    theta : ndarray, shape (4,)
-        θ̂.
-    covariance_log : ndarray, shape (4, 4)
+    theta : ndarray, shape (p,)
+        θ̂ (``p = 4``), and the contact layer ``h`` after it with :class:`LayerModalPlant`
+        (``p = 5``).
+    covariance_log : ndarray, shape (p, p)
         Block-sandwich covariance of ``log |θ̂|``.
-    halfwidth : ndarray, shape (4,)
+    halfwidth : ndarray, shape (p,)
         95 % half-widths in θ (delta method).
-    singular_values : ndarray, shape (4,)
+    singular_values : ndarray, shape (p,)
         Of the Jacobian in log-parameters (scaled by the residual RMS: information per
         direction).
-    directions : ndarray, shape (4, 4)
+    directions : ndarray, shape (p, p)
         Right singular vectors (rows), strongest first.
-    identified : ndarray of bool, shape (4,)
+    identified : ndarray of bool, shape (p,)
         Directions above the rank tolerance.
     residual_rms : float
         RMS displacement residual, mm.
@@ -355,8 +525,13 @@ class FaceFit:
         ]
 
 
+def _signs(n: int) -> np.ndarray:
+    """Signs of the parameters: θ's four, then the contact layer ``h > 0``."""
+    return np.concatenate([_SIGNS, np.ones(n - _SIGNS.size)])
+
+
 def _combination(v: np.ndarray) -> str:
-    names = ("ε", "a1", "a2", "|λ|")
+    names = ("ε", "a1", "a2", "|λ|", "h")[: v.size]
     k = int(np.argmax(np.abs(v)))
     v = v / v[k]
     parts = []
@@ -387,8 +562,9 @@ def fit_face(
         Taxel displacement interpolation (rows of the taxels in ``FaceData``).
     runs : sequence of FaceData
         Current and replayed runs (stacked: their residuals are concatenated).
-    start : ndarray, shape (4,)
-        Starting θ (signs as θ: ε, a1, a2 > 0, λ < 0).
+    start : ndarray, shape (p,)
+        Starting θ (signs as θ: ε, a1, a2 > 0, λ < 0), with ``h > 0`` after it for a
+        :class:`LayerModalPlant`.
     block_s : float
         Covariance time-block length, s.
     rank_tol : float
@@ -397,8 +573,9 @@ def fit_face(
     if not runs:
         raise CalibrationError("no contact-face data to fit")
     st = np.asarray(start, dtype=float)
-    if np.any(st * _SIGNS <= 0):
-        raise CalibrationError("the fit needs a start with ε, a1, a2 > 0 and λ < 0")
+    signs = _signs(st.size)
+    if np.any(st * signs <= 0):
+        raise CalibrationError("the fit needs a start with ε, a1, a2 (, h) > 0 and λ < 0")
     dw = np.asarray(displacement_weights, dtype=float)
     ny, nz = plant.grid.ny, plant.grid.nz
     # modal face → taxel displacement in one matrix
@@ -419,18 +596,38 @@ def fit_face(
         modes = plant.face_response(theta, run.times, run.traction_modes)
         return modes.reshape(modes.shape[0], -1) @ to_taxels.T
 
+    n_res = sum(r.displacement[r.window_start :].size for r in runs)
+
     def residuals(p: np.ndarray) -> np.ndarray:
-        theta = _SIGNS * np.exp(p)
-        parts = [
-            (predict(theta, r) - r.displacement)[r.window_start :].ravel() / scale for r in runs
-        ]
+        theta = signs * np.exp(p)
+        try:
+            parts = [
+                (predict(theta, r) - r.displacement)[r.window_start :].ravel() / scale for r in runs
+            ]
+        except (CalibrationError, np.linalg.LinAlgError):
+            # a θ without a standard linear solid (oscillating or unstable copy): far off
+            return np.full(n_res, _INVALID_RESIDUAL)
         return np.concatenate(parts)
 
     p0 = np.log(np.abs(st))
-    sol = least_squares(
-        residuals, p0, method="lm", x_scale=1.0, max_nfev=max_nfev, xtol=1e-12, ftol=1e-12
-    )
-    theta = _SIGNS * np.exp(sol.x)
+    if st.size == 4:
+        sol = least_squares(
+            residuals, p0, method="lm", x_scale=1.0, max_nfev=max_nfev, xtol=1e-12, ftol=1e-12
+        )
+    else:
+        # the layered copy has directions the face barely sees (docs/model.md §8); within
+        # a box of four decades about the start the fit cannot run off to 0 or ∞ there
+        sol = least_squares(
+            residuals,
+            p0,
+            method="trf",
+            bounds=(p0 - _LOG_BOX, p0 + _LOG_BOX),
+            x_scale=1.0,
+            max_nfev=max_nfev,
+            xtol=1e-12,
+            ftol=1e-12,
+        )
+    theta = signs * np.exp(sol.x)
     jac = sol.jac
     r = sol.fun
     _, s, vt = np.linalg.svd(jac, full_matrices=False)
@@ -449,7 +646,7 @@ def fit_face(
         offset += t.size * n_taxel
     sb = np.array(blocks)
     n_blocks = sb.shape[0]
-    dof = max(n_blocks - 4, 1)
+    dof = max(n_blocks - st.size, 1)
     info = jac.T @ jac
     inv = np.linalg.pinv(info)
     cov = inv @ (sb.T @ sb * (n_blocks / dof)) @ inv
@@ -476,7 +673,7 @@ def reconstruction_bias(
     runs: Sequence[FaceData],
     theta: np.ndarray,
     force_weights: sp.sparray,
-    inverse: np.ndarray,
+    inverse: Reconstruction,
     gate_n: float,
     block_s: float = 1.0,
 ) -> np.ndarray:
@@ -501,7 +698,7 @@ def reconstruction_bias(
         nodal = plant.from_modes(run.traction_modes).reshape(run.times.size, -1)
         forces = (w @ nodal.T).T
         forces = np.where(forces > gate_n, forces, 0.0)
-        traction = (forces @ inverse.T).reshape(run.times.size, ny, nz)
+        traction = reconstruct(inverse, forces, plant.grid)
         synthetic.append(FaceData(run.times, plant.to_modes(traction), disp, run.window_start))
     refit = fit_face(plant, dw, synthetic, theta, block_s=block_s)
     return refit.theta - np.asarray(theta, float)

@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -59,7 +60,9 @@ from catchctl.identification.excitation import (
 )
 from catchctl.identification.face_only import (
     FaceFit,
+    LayerModalPlant,
     ModalPlant,
+    compact_traction,
     face_data,
     fit_face,
     reconstruction_bias,
@@ -110,6 +113,7 @@ MAX_RUNS = 100
 """Most excitation programs in one calibrate."""
 PARAM_NAMES = ("epsilon", "a1", "a2", "lambda")
 _FACE_START_FACTORS = np.array([2.0, 0.5, 2.0, 0.5])
+_FACE_START_LAYER = 0.5
 # relative Tikhonov weights of the two traction reconstructions (face_only.traction_inverse)
 _FACE_SMOOTHING = (1e-4, 1e-2)
 
@@ -1001,22 +1005,34 @@ def _identify_face(
     timings: dict[str, float],
 ) -> Identification:
     grid = runs[0].grid
-    plant = ModalPlant(grid)
+    layered = material.contact_layer_mm is not None
+    plant = LayerModalPlant(grid) if layered else ModalPlant(grid)
     sensor = SensorModel(runs[0].layout, grid)
     dw = sensor.displacement_weights().toarray()
     taxels = np.flatnonzero(np.abs(dw).sum(axis=1) > 0)
     start = material.theta.as_array() * _FACE_START_FACTORS
+    if layered:
+        start = np.append(start, material.contact_layer_mm * _FACE_START_LAYER)
     weights = sensor.force_weights()
     gate = max(r.threshold_n for r in runs)
     # The taxels see the traction only through their cells: below the taxel scale it
     # must be assumed, and the fit depends on that assumption. Two equally defensible
-    # reconstructions (Tikhonov smoothing a factor 100 apart) are each fitted and
-    # bias-corrected; θ̂ is their mean and their difference is a model-discrepancy term
-    # of the intervals (docs/calibration.md §5, §6).
+    # reconstructions are each fitted and bias-corrected, and their difference is a
+    # model-discrepancy term of the intervals (docs/calibration.md §5, §6). Face-traction
+    # reading: Tikhonov smoothings a factor 100 apart, θ̂ their mean. Contact-layer
+    # reading, where the face answers the traction locally: a compact contact pressure
+    # (θ̂) and the smooth inverse (docs/model.md §8).
+    reconstructions: list[Any]
+    if layered:
+        reconstructions = [
+            functools.partial(compact_traction, force_weights=weights, grid=grid),
+            traction_inverse(weights, grid, alpha=_FACE_SMOOTHING[1]),
+        ]
+    else:
+        reconstructions = [traction_inverse(weights, grid, alpha=a) for a in _FACE_SMOOTHING]
     fits, corrected, biases = [], [], []
     t0 = time.perf_counter()
-    for alpha in _FACE_SMOOTHING:
-        inverse = traction_inverse(weights, grid, alpha=alpha)
+    for inverse in reconstructions:
         data = [
             face_data(r.frames, plant, inverse, taxels, r.window_start_s, noise_var) for r in runs
         ]
@@ -1030,13 +1046,13 @@ def _identify_face(
         corrected.append(fit.theta - bias)
     timings["face_fit_s"] = time.perf_counter() - t0
     main = fits[0]
-    theta = 0.5 * (corrected[0] + corrected[1])
+    theta = corrected[0] if layered else 0.5 * (corrected[0] + corrected[1])
     discrepancy = np.abs(corrected[0] - corrected[1])
     statistical = np.maximum(fits[0].halfwidth, fits[1].halfwidth)
     systematic = np.maximum(biases[0], biases[1]) + discrepancy
     halfwidth = statistical + systematic
     t = np.array([0.0])
-    identified = np.ones(4, dtype=bool)
+    identified = np.ones(theta.size, dtype=bool)
     notes = [
         "contact face only: θ̂ from an output-error fit of the observer's PDE copy (its "
         "modes, driven by the taxel forces) to the taxel compressions; the layer below the "
@@ -1068,24 +1084,35 @@ def _identify_face(
         for v, ok in zip(main.directions, main.identified, strict=True):
             if not ok:
                 identified &= np.abs(v) < 0.1
+    if layered:
+        notes[2] = (
+            "contact-layer reading: the PDE copy carries the layer (its thickness h fitted "
+            "beside θ); θ̂ from the traction of a compact contact p0(1 − r²/a²)^m fitted "
+            f"to the taxel forces, beside a smooth reconstruction (α = {_FACE_SMOOTHING[1]:g}),"
+            " each corrected for its reconstruction bias (a parametric bootstrap of the "
+            "taxel round trip); 95 % intervals: block-sandwich covariance of the fit plus "
+            "that bias plus the traction-model term |θ̂(compact) − θ̂(smooth)|"
+        )
     return Identification(
         channel="face",
         force_source="taxels",
         theta_online=None,
-        theta=theta,
-        halfwidth=halfwidth,
-        statistical_halfwidth=statistical,
-        systematic=systematic,
+        theta=theta[:4],
+        halfwidth=halfwidth[:4],
+        statistical_halfwidth=statistical[:4],
+        systematic=systematic[:4],
         pe=None,
         history_t=t,
-        history_theta=theta[None, :],
+        history_theta=theta[None, :4],
         history_error=np.array([[main.residual_rms]]),
-        identified=identified,
+        identified=identified[:4],
         identifiability=identifiability,
         notes=notes,
         face=main,
         noise_var=noise_var,
         timings=timings,
+        layer_mm=float(theta[4]) if layered else None,
+        layer_halfwidth=float(halfwidth[4]) if layered else math.nan,
     )
 
 
