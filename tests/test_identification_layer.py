@@ -193,3 +193,21 @@ def test_contact_face_foam_intervals_cover_the_truth():
     assert ident.layer_mm is not None
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
     assert abs(ident.layer_mm - mat.contact_layer_mm) <= ident.layer_halfwidth
+
+
+@pytest.mark.parametrize("order", [1.0, 1.5, 2.0])
+def test_sampling_error_recovers_a_power_law_bias(order):
+    """θ̂(T) = θ + C T^p at T, 2T, 3T: the estimate is the bias C T^p itself."""
+    from catchctl.identification.batch import sampling_error
+
+    c = np.array([3e-5, -2e-3])
+    fits = [1.0 + c * k**order for k in (1, 2, 3)]
+    np.testing.assert_allclose(sampling_error(*fits), np.abs(c), rtol=1e-9)
+
+
+def test_sampling_error_without_an_order_takes_the_first_order_bound():
+    """Not monotone in T (no asymptotic regime): the widest pair's first-order bound."""
+    from catchctl.identification.batch import sampling_error
+
+    got = sampling_error(np.array([-2.4e-5]), np.array([-2.5e-5]), np.array([1.35e-4]))
+    np.testing.assert_allclose(got, [(1.35e-4 + 2.4e-5) / 2])

@@ -55,6 +55,7 @@ __all__ = [
     "batch_least_squares",
     "combine_discretisation",
     "discretisation_error",
+    "sampling_error",
 ]
 
 DEFAULT_BLOCK_S = 1.0
@@ -237,6 +238,38 @@ def batch_least_squares(
 def discretisation_error(theta_full: np.ndarray, theta_half_rate: np.ndarray) -> np.ndarray:
     """Richardson estimate of the ``O(T²)`` sampling bias: ``|θ̂_T − θ̂_{2T}| / 3``."""
     return np.abs(np.asarray(theta_full) - np.asarray(theta_half_rate)) / 3.0
+
+
+def sampling_error(
+    theta_full: np.ndarray, theta_half_rate: np.ndarray, theta_third_rate: np.ndarray
+) -> np.ndarray:
+    """The sampling bias when its order is not known to be two.
+
+    :func:`discretisation_error` assumes the ``O(T²)`` regime. A mode faster than the
+    frame rate (the contact layer's, docs/model.md §8) leaves the fit outside it, and the
+    Richardson estimate with ``p = 2`` is then too small. Here the order is read off three
+    rates, per parameter: ``(θ̂_{2T} − θ̂_{3T})/(θ̂_T − θ̂_{2T}) = (3^p − 2^p)/(2^p − 1)``
+    (5/3 for ``p = 2``, 1 for ``p = 1``). A ratio in that range gives
+    ``|θ̂_T − θ̂_{2T}|/(2^p − 1)``; a ratio that no order in [1, 2] explains (the estimates
+    not monotone in ``T``: no asymptotic regime yet) gives the first-order bound of the
+    widest pair, ``max(|θ̂_T − θ̂_{2T}|, |θ̂_T − θ̂_{3T}|/2)``.
+    """
+    t1, t2, t3 = (
+        np.asarray(v, dtype=float) for v in (theta_full, theta_half_rate, theta_third_rate)
+    )
+    d12, d23 = t1 - t2, t2 - t3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(d12 != 0, d23 / d12, np.nan)
+    orders = np.linspace(1.0, 2.0, 101)
+    model = (3.0**orders - 2.0**orders) / (2.0**orders - 1.0)
+    slack = 1e-9  # the end points themselves (p = 1, 2) up to round-off
+    regular = (
+        np.isfinite(ratio) & (ratio >= model[0] * (1 - slack)) & (ratio <= model[-1] * (1 + slack))
+    )
+    p = np.interp(np.where(regular, ratio, 1.0), model, orders)
+    richardson = np.abs(d12) / (2.0**p - 1.0)
+    first_order = np.maximum(np.abs(d12), np.abs(t1 - t3) / 2.0)
+    return np.where(regular, richardson, first_order)
 
 
 def combine_discretisation(result: BatchResult, term: np.ndarray) -> BatchResult:

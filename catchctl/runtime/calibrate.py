@@ -51,6 +51,7 @@ from catchctl.identification.batch import (
     batch_least_squares,
     combine_discretisation,
     discretisation_error,
+    sampling_error,
 )
 from catchctl.identification.excitation import (
     DEFAULT_SEQUENCE,
@@ -932,8 +933,11 @@ def _identify_field_layer(
     )
     timings["layer_fit_s"] = time.perf_counter() - t0
     half, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 2, noise_var)
+    third, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 3, noise_var)
     statistical = fit.halfwidth.copy()
-    systematic = discretisation_error(fit.theta, half.theta)
+    # the layer's mode is faster than a 60 Hz frame rate: the sampling bias's order is
+    # read off three rates instead of assumed to be two (batch.sampling_error)
+    systematic = sampling_error(fit.theta, half.theta, third.theta)
     if force_source == "taxels":
         gate = 2.0 * max(r.threshold_n for r in runs)
         gated, _, _ = _layer_full_field(
@@ -963,7 +967,7 @@ def _identify_field_layer(
     notes.append(
         "95 % intervals: block-sandwich covariance over "
         f"{fit.n_blocks} blocks of {block_s:g} s (t, {fit.dof} dof) plus the sampling term "
-        "|θ̂(T) − θ̂(2T)|/3"
+        "|θ̂(T) − θ̂(2T)|/(2^p − 1), its order p read off the rates T, 2T, 3T"
         + (" and the taxel-gate term |θ̂(gate) − θ̂(2·gate)|" if src == "taxels" else "")
     )
     err = np.tile(fit.residual_rms, (max(hist_t.size, 1), 1))
@@ -1067,8 +1071,10 @@ def _identify_face(
     ]
     if main.all_identified:
         identifiability = (
-            "all four parameters, from the lateral shape and the dynamics of the face "
-            "response (smallest singular value "
+            "all four parameters"
+            + (" and the contact layer h" if layered else "")
+            + ", from the lateral shape and the dynamics of the face response (smallest "
+            "singular value "
             f"{main.singular_values[-1] / main.singular_values[0]:.2g} of the largest)"
         )
     else:
