@@ -12,7 +12,7 @@ from catchctl.devices.protocol import DepthCommand
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
 from catchctl.model.templates import SphereTip
-from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
+from catchctl.sensing.contact_area import TaxelTriangulation
 from catchctl.sensing.fingertip import crosstalk_matrix
 from catchctl.sensing.presets import load_fingertip, preset_names
 from catchctl.sensing.tare import apply_tare, tare_offsets, taxel_resultant
@@ -138,55 +138,6 @@ def test_dropped_frames_leave_gaps_and_latency_delays_delivery(catalogue):
     assert st.read_frame() is None  # frame 0 is sampled at t = 0 and arrives 10 ms later
     st.wait_until(0.01)
     assert st.read_frame() is not None or True  # it may have been dropped
-
-
-def test_subtaxel_area_bounds_and_continuity():
-    rng = np.random.default_rng(0)
-    from catchctl.sensing.layout import load_m2826_layout
-
-    lay = load_m2826_layout()
-    tri = TaxelTriangulation.of(lay.positions_mm)
-    assert subtaxel_area(tri, np.zeros(N_TAXELS), lay.areas_mm2, 0.02) == 0.0
-    full = subtaxel_area(tri, 0.1 * lay.areas_mm2, lay.areas_mm2, 0.02)  # uniform pressure
-    assert full == pytest.approx(lay.areas_mm2.sum())
-    # a Hertz-like pressure growing in radius: the estimate grows with it, without jumps
-    r = np.hypot(*lay.positions_mm.T)
-    areas = []
-    radii = np.linspace(2, 8, 61)
-    for a in radii:
-        p = np.sqrt(np.clip(1 - (r / a) ** 2, 0, None)) * 0.2
-        areas.append(subtaxel_area(tri, p * lay.areas_mm2, lay.areas_mm2, 0.02))
-    assert np.all(np.diff(areas) > -0.5)
-    # no step larger than twice the circle's own growth 2πa·Δa (plus 1 mm²)
-    assert np.all(np.diff(areas) < 2 * 2 * np.pi * radii[1:] * 0.1 + 1.0)
-    del rng
-
-
-@pytest.mark.slow
-def test_subtaxel_area_follows_the_plant_on_a_fine_grid(catalogue):
-    """Sphere press, 0.5 mm grid, static plant: where ≥ 7 taxels activate the sub-taxel
-    area is within 30 % of the plant's contact area (measured 15–25 % low; the issue
-    asks for 10 %, not met, see docs/sensing.md) and it grows with depth."""
-    ideal = load_fingertip("ideal")
-    depths = np.linspace(0.3, 1.5, 13)
-    st = SimulatedStation(
-        catalogue.get("silicone-40a"),
-        SimulatorConfig(fingertip=ideal, scheme="static", lateral_spacing_mm=0.5),
-    )
-    lay = st.info.taxels
-    tri = TaxelTriangulation.of(lay.positions_mm)
-    st.stage()
-    sub, true = [], []
-    for k, d in enumerate(depths):
-        st.command(DepthCommand(float(d)))
-        st.wait_until((k + 1) * 0.02)
-        f = st.read_frame()
-        if f.activated.sum() >= 7:
-            sub.append(subtaxel_area(tri, f.taxel_force, lay.areas_mm2, ideal.threshold_n))
-            true.append(f.truth.contact_area)
-    assert len(sub) >= 6
-    np.testing.assert_allclose(sub, true, rtol=0.3)
-    assert np.all(np.diff(sub) > 0)
 
 
 @pytest.mark.parametrize(

@@ -380,6 +380,13 @@ def _threshold(log: RunLog) -> float | None:
     return None
 
 
+def _crosstalk(log: RunLog) -> float:
+    """The crosstalk fraction of the run's fingertip model, if the log says (else 0)."""
+    tip = log.run.get("fingertip")
+    value = _number(tip.get("crosstalk")) if isinstance(tip, dict) else None
+    return value if value is not None and 0 <= value < 1 else 0.0
+
+
 def _layout(log: RunLog, first_ref: tuple[Any, ...], n: int) -> tuple[np.ndarray, np.ndarray, str]:
     """Taxel (y, z) and indices: the station record's, else the reference's points."""
     taxels = (log.station or {}).get("taxels") or {}
@@ -515,6 +522,7 @@ def _read_pass(
         threshold_n=threshold,
         truth=truth,
         frame_period_s=_frame_period(log),
+        crosstalk=_crosstalk(log),
     )
 
     hull = _HullCache(yz)

@@ -23,10 +23,11 @@ class PressTrace:
         Per sensor frame.
     hull_area_mm2, subtaxel_area_mm2 : ndarray
         Per sensor frame: the measured contact area by the paper's definition (convex
-        hull of the activated taxels) and the sub-taxel estimate, mm².
+        hull of the activated taxels) and the sub-taxel estimate, mm² (the latter fitted
+        at 10 Hz and linear in between, ``catchctl.runtime.press.REPORT_AREA_HZ``).
     reference_area_mm2, reference_subtaxel_area_mm2 : ndarray
         Per sensor frame: the reference's contact area on the grid and its sub-taxel
-        estimate on the taxels, mm².
+        estimate on the taxels (10 Hz, as above), mm².
     true_force_n, true_area_mm2 : ndarray or None
         The plant's resultant (N) and contact area (mm²) per frame (simulation only).
     taxel_force_n : ndarray, shape (frames, taxels)

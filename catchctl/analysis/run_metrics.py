@@ -90,6 +90,7 @@ def sample_metrics(
     threshold_n: float | None = None,
     truth: TruthArrays | None = None,
     frame_period_s: float = 0.0,
+    crosstalk: float = 0.0,
 ) -> list[dict[str, Any]]:
     """Metrics at each of ``times``.
 
@@ -117,6 +118,9 @@ def sample_metrics(
         The activation threshold (N), for the sub-taxel areas.
     truth : TruthArrays, optional
         The plant's truth (simulation).
+    crosstalk : float
+        The fingertip's crosstalk fraction, for the measured sub-taxel area
+        (:func:`~catchctl.sensing.contact_area.subtaxel_area`).
     frame_period_s : float
         The sensor's frame period, s: a sample time after the last frame counts as
         reached (with the last frame) when it is less than 1.5 periods after it (the
@@ -172,7 +176,9 @@ def sample_metrics(
         if sub:
             assert tri is not None and taxel_force_n is not None
             assert reference_taxel_force_n is not None and threshold_n is not None
-            a_sub = float(subtaxel_area(tri, taxel_force_n[k], taxel_area_mm2, threshold_n))
+            a_sub = float(
+                subtaxel_area(tri, taxel_force_n[k], taxel_area_mm2, threshold_n, crosstalk)
+            )
             a_ref_sub = float(
                 subtaxel_area(tri, reference_taxel_force_n[k], taxel_area_mm2, threshold_n)
             )

@@ -34,6 +34,7 @@ class OpenLoopRun:
     meta: dict[str, object] = field(default_factory=dict)
     taxel_yz_mm: np.ndarray | None = None
     threshold_n: float = 0.02
+    crosstalk: float = 0.0
 
     def to_pandas(self) -> pd.DataFrame:
         """One row per frame: time, depth, measured resultant force, the contact areas
@@ -41,8 +42,14 @@ class OpenLoopRun:
         plant's ``true_force_n`` and ``true_area_mm2`` where the frames carry the truth."""
         yz = self.taxel_yz_mm
         tri = None if yz is None else TaxelTriangulation.of(yz)
+        sub = np.zeros(len(self.frames))
+        if tri is not None and self.frames:
+            forces = np.array([f.taxel_force for f in self.frames])
+            sub = np.atleast_1d(
+                subtaxel_area(tri, forces, self.taxel_areas_mm2, self.threshold_n, self.crosstalk)
+            )
         rows = []
-        for f in self.frames:
+        for k, f in enumerate(self.frames):
             row: dict[str, float] = {
                 "t_s": f.t,
                 "depth_mm": f.ee_depth,
@@ -50,9 +57,7 @@ class OpenLoopRun:
             }
             if yz is not None and tri is not None:
                 row["hull_area_mm2"] = hull_area(yz[f.activated])
-                row["subtaxel_area_mm2"] = float(
-                    subtaxel_area(tri, f.taxel_force, self.taxel_areas_mm2, self.threshold_n)
-                )
+                row["subtaxel_area_mm2"] = float(sub[k])
             row["max_compression_mm"] = float(np.max(f.taxel_displacement, initial=0.0))
             if f.truth is not None:
                 row["true_force_n"] = f.truth.resultant_force
@@ -93,11 +98,12 @@ def run_open_loop(
     finally:
         station.stop()
         station.unstage()
-    from catchctl.runtime.stations import activation_threshold
+    from catchctl.runtime.stations import activation_threshold, crosstalk_fraction
 
     return OpenLoopRun(
         frames,
         np.asarray(station.info.taxels.areas_mm2),
         taxel_yz_mm=np.asarray(station.info.taxels.positions_mm, dtype=float),
         threshold_n=activation_threshold(station),
+        crosstalk=crosstalk_fraction(station),
     )

@@ -45,7 +45,13 @@ from catchctl.runtime.press_config import (
 )
 from catchctl.runtime.run_loop import ProgressBar, RunOutcome, run_press_loop
 from catchctl.runtime.signals import deferred_signals
-from catchctl.runtime.stations import activation_threshold, guarded, make_station, station_limits
+from catchctl.runtime.stations import (
+    activation_threshold,
+    crosstalk_fraction,
+    guarded,
+    make_station,
+    station_limits,
+)
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 from catchctl.sensing.sensor_model import SensorModel
 from catchctl.units import UNITS
@@ -58,6 +64,7 @@ __all__ = [
     "DEFAULT_MATERIAL",
     "MAX_DURATION_S",
     "MAX_NOISE_N",
+    "REPORT_AREA_HZ",
     "PressConfig",
     "PressResult",
     "new_run_id",
@@ -83,6 +90,11 @@ def new_run_id(material: str, seed: int) -> str:
     return f"press-{material}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-s{seed}"
 
 
+#: Rate at which the press report's sub-taxel area traces are fitted, Hz (each fit takes
+#: milliseconds; docs/sensing.md, "Contact area").
+REPORT_AREA_HZ = 10.0
+
+
 class _Trace:
     """Keeps what the report and the metrics need, and the reference on the taxels.
 
@@ -103,6 +115,7 @@ class _Trace:
         self._k = 0
         self.recorder: RunRecorder | None = None
         self.frame_period_s = 0.0
+        self.crosstalk = 0.0  # the fingertip model's, for the measured sub-taxel area
 
     def on_frame(self, frame: SensorFrame) -> None:
         target = self.controller.targets.profile(frame.t)
@@ -182,7 +195,25 @@ class _Trace:
             threshold_n=self.sensor.threshold_n,
             truth=self.truth(),
             frame_period_s=self.frame_period_s,
+            crosstalk=self.crosstalk,
         )
+
+    def _drawn_area(
+        self, tri: TaxelTriangulation, force: np.ndarray, areas: np.ndarray, crosstalk: float
+    ) -> np.ndarray:
+        """The sub-taxel area for the report: fitted at REPORT_AREA_HZ (and the last
+        frame), linear between; the summary's values are fitted at their own frames."""
+        m = force.shape[0]
+        if m == 0:
+            return np.zeros(0)
+        step = 1
+        if self.frame_period_s > 0:
+            step = max(1, round(1.0 / (REPORT_AREA_HZ * self.frame_period_s)))
+        k = np.unique(np.r_[np.arange(0, m, step), m - 1])
+        fitted = np.atleast_1d(
+            subtaxel_area(tri, force[k], areas, self.sensor.threshold_n, crosstalk)
+        )
+        return np.interp(np.arange(m), k, fitted)
 
     def arrays(self) -> PressTrace:
         from catchctl.analysis.press_report import PressTrace
@@ -192,14 +223,13 @@ class _Trace:
         taxel_force = np.array([x.taxel_force for x in f]).reshape(len(f), -1)
         ref_force = np.array([r[4] for r in self.reference]).reshape(len(f), -1)
         areas = np.asarray(self.layout.areas_mm2, dtype=float)
-        thr = self.sensor.threshold_n
         truth = self.truth()
         return PressTrace(
             frame_t=np.array([x.t for x in f]),
             force_n=np.array([x.resultant_force for x in f]),
             ee_depth_mm=np.array([x.ee_depth for x in f]),
             hull_area_mm2=np.array([hull_area(self.yz[x.activated]) for x in f]),
-            subtaxel_area_mm2=np.atleast_1d(subtaxel_area(tri, taxel_force, areas, thr)),
+            subtaxel_area_mm2=self._drawn_area(tri, taxel_force, areas, self.crosstalk),
             true_force_n=None if truth is None else truth.force_n,
             true_area_mm2=None if truth is None else truth.area_mm2,
             max_deformation_mm=np.array([float(np.max(x.taxel_displacement)) for x in f]),
@@ -209,7 +239,7 @@ class _Trace:
             target_force_n=np.array([x.target_force_n for x in c]),
             reference_depth_mm=np.array([x.reference_depth_mm for x in c]),
             reference_area_mm2=np.array([r[3] for r in self.reference]),
-            reference_subtaxel_area_mm2=np.atleast_1d(subtaxel_area(tri, ref_force, areas, thr)),
+            reference_subtaxel_area_mm2=self._drawn_area(tri, ref_force, areas, 0.0),
             command_depth_mm=np.array([x.command_depth_mm for x in c]),
         )
 
@@ -420,8 +450,9 @@ def run_press(cfg: PressConfig) -> PressResult:
         "ground_truth_topics": list(schemas.GROUND_TRUTH_TOPICS) if cfg.device == "sim" else [],
         "contact_area_definitions": {
             "hull_area_mm2": "convex hull of the activated taxel positions (paper §V-C), mm²",
-            "subtaxel_area_mm2": "threshold contour of the interpolated excess pressure on "
-            "the taxel triangulation, mm²",
+            "subtaxel_area_mm2": "area on the pad of the contact ellipse fitted to the taxel "
+            "forces: p0 (1 + t·ξ) (1 − |ξ|²)^m, ξ = L (x − c), −1/2 ≤ m ≤ 1, integrated over "
+            "each taxel's cell (docs/sensing.md, 'Contact area'), mm²",
             "true_area_mm2": "plant: face nodes in contact × cell area (simulation), mm²",
         },
     }
@@ -439,6 +470,7 @@ def run_press(cfg: PressConfig) -> PressResult:
     sensor = SensorModel(station.info.taxels, controller.grid, quantum_n=0.0, threshold_n=threshold)
     trace = _Trace(station.info.taxels, controller, sensor)
     trace.frame_period_s = 1.0 / station.info.frame_rate_hz
+    trace.crosstalk = crosstalk_fraction(device)
     with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
         trace.recorder = recorder
         subscribers: list[Any] = [_Log(recorder), trace]

@@ -76,6 +76,15 @@ def activation_threshold(station: Station) -> float:
     return 0.02  # the former default of the simulated fingertip
 
 
+def crosstalk_fraction(station: Station) -> float:
+    """The crosstalk fraction of a station's fingertip model, 1 (0 when it has none:
+    the hardware's is not known, its readings are fitted as they come)."""
+    tip = getattr(station, "fingertip_params", None)
+    if isinstance(tip, FingertipParams):
+        return float(tip.crosstalk)
+    return 0.0
+
+
 def station_limits(station: Station) -> SafetyLimits | None:
     """The rig's own limits from its station file (hardware), or None (sim, replay)."""
     limits = getattr(getattr(station, "config", None), "limits", None)
