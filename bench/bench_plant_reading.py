@@ -14,8 +14,12 @@ commit before the change) as a third column, so "today's step" is the old code i
     git worktree add /tmp/catchctl-before <commit>
     python bench/bench_plant_reading.py --baseline-src /tmp/catchctl-before
 
-Medians over ``--steps`` steps per mode (the machine is shared: quote medians); numerical
-libraries limited to one thread, as in ``bench_plant.py``.
+``--previous-src DIR`` adds a copy of the code before a change to the plant, in both
+readings, so a speed-up is measured beside what it replaced in the same run.
+
+Medians over all timed steps (``--rounds`` × ``--steps`` per mode; the machine is shared:
+quote medians), the columns taking turns of ``--block`` steps so that they share the
+machine's other load; numerical libraries limited to one thread, as in ``bench_plant.py``.
 """
 
 from __future__ import annotations
@@ -89,49 +93,78 @@ def _import_copy(src: str | None) -> dict[str, object]:
     return mods
 
 
-def _time(step: Callable[[int], None], steps: int, warm: int = 200) -> float:
-    for k in range(warm):
-        step(k)
-    samples = np.empty(steps)
+def _time_together(
+    steps: dict[str, Callable[[int], None]], n: int, block: int, warm: int = 200
+) -> dict[str, list[float]]:
+    """Per-step times, s, of every column's stepper, taken in turns of ``block`` steps.
+
+    The machine is shared and its other load changes within a second: timing one column
+    after the other let a busy spell land on one column only (ratios of 0.8 to 1.3 for
+    the same code in runs a minute apart). Turns of a few milliseconds give every column
+    the same spells.
+    """
+    for step in steps.values():
+        for k in range(warm):
+            step(k)
+    samples: dict[str, list[float]] = {col: [] for col in steps}
+    clock = time.perf_counter
     gc.disable()
     try:
-        for k in range(steps):
-            t0 = time.perf_counter()
-            step(warm + k)
-            samples[k] = time.perf_counter() - t0
+        for start in range(warm, warm + n, block):
+            for col, step in steps.items():
+                out = samples[col]
+                for k in range(start, min(start + block, warm + n)):
+                    t0 = clock()
+                    step(k)
+                    out.append(clock() - t0)
     finally:
         gc.enable()
-    return float(np.median(samples))
+    return samples
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per mode and round")
-    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median of them)")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds, each with new plants")
+    ap.add_argument("--block", type=int, default=50, help="steps per turn of each column")
     ap.add_argument("--baseline-src", default=None, help="another catchctl copy to time too")
+    ap.add_argument(
+        "--previous-src",
+        default=None,
+        help="a copy of the code before a change to the plant, timed in both readings too",
+    )
     args = ap.parse_args(argv)
     columns: dict[str, dict[str, Callable[[], Callable[[int], None]]]] = {}
     if args.baseline_src:
         columns["before (baseline copy)"] = _modes(_import_copy(args.baseline_src), "traction")
+    if args.previous_src:
+        previous = _import_copy(args.previous_src)
+        columns["previous traction"] = _modes(previous, "traction")
+        columns["previous contact-layer"] = _modes(previous, "contact-layer")
     here = _import_copy(None)
     columns["traction (superseded)"] = _modes(here, "traction")
     columns["contact-layer"] = _modes(here, "contact-layer")
-    results: dict[str, dict[str, list[float]]] = {c: {} for c in columns}
+    results: dict[str, dict[str, list[float]]] = {c: {} for c in columns}  # all steps
+    load_before = os.getloadavg()[0]  # the machine is shared: say how busy it was
     for _ in range(args.rounds):
         for mode in ("indent-hold", "indent-ramp", "force"):
-            for col, modes in columns.items():
-                results[col].setdefault(mode, []).append(_time(modes[mode](), args.steps))
+            steppers = {col: modes[mode]() for col, modes in columns.items()}
+            for col, times in _time_together(steppers, args.steps, args.block).items():
+                results[col].setdefault(mode, []).extend(times)
     print(
         f"# plant step, median µs ({_dt.date.today()}, {platform.node() and 'this machine'}: "
-        f"{os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__})"
+        f"{os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}; "
+        f"1-min load average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after)"
     )
     first = next(iter(columns))
-    print("| mode | " + " | ".join(columns) + f" | contact-layer / {first} |")
-    print("|---|" + "---|" * (len(columns) + 1))
+    ratios = [c for c in columns if c.endswith("contact-layer")]
+    print("| mode | " + " | ".join(columns) + "".join(f" | {c} / {first}" for c in ratios) + " |")
+    print("|---|" + "---|" * (len(columns) + len(ratios)))
     for mode in ("indent-hold", "indent-ramp", "force"):
         med = {c: 1e6 * float(np.median(results[c][mode])) for c in columns}
         cells = " | ".join(f"{med[c]:.0f}" for c in columns)
-        print(f"| {mode} | {cells} | {med['contact-layer'] / med[first]:.2f} |")
+        cells += "".join(f" | {med[c] / med[first]:.2f}" for c in ratios)
+        print(f"| {mode} | {cells} |")
     return 0
 
 

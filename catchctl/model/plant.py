@@ -113,30 +113,81 @@ class _Factorisations:
         return entry
 
 
+_PAGE = 4096  # bytes
+# Where, modulo a page, the spectral state's step arrays start (bytes): the three state
+# arrays the steps cycle through, the scratch array, then −c1·inv, −c2·inv and w (only
+# ever read). A new state is written from the last one, the scratch array and −c1·inv;
+# the scratch array from the oldest state, −c2·inv and w. With these offsets every
+# output starts at least 1 kB (modulo a page) past each of its inputs.
+_STATE_OFFSETS = (0, 1024, 2048)
+_SCRATCH_OFFSET = 3072
+_INPUT_OFFSETS = (2560, 1536, 512)
+
+
+def _arrays_at(shape: tuple[int, ...], offsets: tuple[int, ...]) -> list[np.ndarray]:
+    """Empty float arrays of ``shape``, the ``k``-th starting ``offsets[k]`` bytes into a page.
+
+    A step is a handful of passes ``out = f(in, …)`` over state-sized arrays, and where
+    malloc happens to put them can make a pass up to three times slower (one product over
+    the default grid's 4332 coefficients, this project's machine, 2026-12-16): an output
+    that does not start on a 64-byte cache line (malloc aligns to 16 bytes) splits every
+    AVX-512 store, 2.1–3.3 µs instead of 0.9–1.4 µs; an output starting 0–1 kB past an
+    input modulo a page makes the input's loads wait for the stores before them ("4K
+    aliasing"), 1.4–1.9 µs instead of 0.9 µs. Placed like this, the held sphere's step
+    took 51–55 µs instead of 57–59 µs and the force patch's 24–26 µs instead of 28–33 µs
+    (interleaved in one benchmark run, three runs).
+    """
+    size = int(np.prod(shape))
+    stride = -(-size * 8 // _PAGE) * _PAGE + _PAGE  # whole pages, plus room to shift
+    raw = np.empty((len(offsets) * stride + _PAGE) // 8)
+    page = -raw.ctypes.data % _PAGE  # the first page boundary in raw, bytes
+    return [
+        raw[(page + k * stride + off) // 8 :][:size].reshape(shape) for k, off in enumerate(offsets)
+    ]
+
+
 class _SpectralState:
     """State as coefficients in the Laplacian's eigenbasis (rectangles and columns).
 
     The step operator ``c0 − dt(εΔ + λ)`` is diagonal there; the contact layer adds a
     face term ``ρ e_f e_fᵀ`` that is rank one per lateral mode, so it is applied as a
     Sherman–Morrison correction of the face coefficient. Only the face layer is ever
-    transformed; the full field is rebuilt only when it is read.
+    transformed; the full field is rebuilt only when it is read. Face arrays handed in
+    and out (sources, the new face) are in *face space*, here the lateral modes: the
+    layer's history lives there too, so a step transforms only the contact traction in
+    and the free face out.
     """
 
-    def __init__(self, grid: Grid, theta: Theta, dt: float, robin: Callable[[float], float]):
+    def __init__(
+        self,
+        grid: Grid,
+        theta: Theta,
+        dt: float,
+        robin: Callable[[float], float],
+        layer: bool,
+    ):
         self.basis = SpectralBasis(grid)
-        self._theta, self._dt, self._robin = theta, dt, robin
-        self._ops: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._theta, self._dt, self._robin, self._layer = theta, dt, robin, layer
+        self._ops: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] = {}
+        self._steps: dict[Coefficients, tuple] = {}
         self._green: dict[float, _Factorisations] = {}
         self._field_cache: tuple[int, np.ndarray] | None = None
-        self._new_face_modes: np.ndarray | None = None
+        self._flat = (grid.nx, -1)
+        # The state cycles through three fixed arrays (the new one goes into the array the
+        # step before last let go of) and a step's temporaries into one scratch array, so
+        # a step allocates nothing state-sized and every pass over the state runs at the
+        # placement _arrays_at chose.
+        *self._cycle, self._scratch = _arrays_at(grid.shape, (*_STATE_OFFSETS, _SCRATCH_OFFSET))
+        self.a, self.a_prev, self._spare = self._cycle
         self.version = 0
 
-    def _operator(self, c0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(inv, w, g, gain)`` of the step with coefficient ``c0``.
+    def _operator(self, c0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(inv, w, g, gain, ρ)`` of the step with coefficient ``c0``.
 
         ``inv`` is the inverse diagonal of ``c0 − dt(εΔ + λ)``, ``w = inv · e_f`` the
-        response to a unit face source, ``g`` its face value per lateral mode and
-        ``gain = 1/(1 + ρ g)`` the layer's Sherman–Morrison factor.
+        response to a unit face source, ``g`` its face value per lateral mode,
+        ``gain = 1/(1 + ρ g)`` the layer's Sherman–Morrison factor and ``ρ`` the layer's
+        implicit face term.
         """
         op = self._ops.get(c0)
         if op is None:
@@ -144,73 +195,107 @@ class _SpectralState:
             inv = 1.0 / (c0 - dt * th.lam - dt * th.epsilon * b.eigenvalues)
             w = inv * b.face_column[:, None, None]
             g = np.einsum("i,imp->mp", b.face_row, w)
-            gain = 1.0 / (1.0 + self._robin(c0) * g)
-            op = self._ops[c0] = (inv, w, g, gain)
+            rho = self._robin(c0)
+            gain = 1.0 / (1.0 + rho * g)
+            op = self._ops[c0] = (inv, w, g, gain, rho)
         return op
+
+    def _stepper(self, c: Coefficients) -> tuple:
+        """``(−c1·inv, −c2·inv or None, w, g, gain, ρ)`` of the step ``c``.
+
+        The history's two weights are folded into the inverse once per scheme, so the
+        free step is two products and a sum over the state instead of four passes.
+        """
+        st = self._steps.get(c)
+        if st is None:
+            c0, c1, c2 = c
+            inv, w, g, gain, rho = self._operator(c0)
+            p1, p2, w_at = _arrays_at(inv.shape, _INPUT_OFFSETS)
+            np.multiply(inv, -c1, out=p1)
+            np.multiply(inv, -c2, out=p2)
+            w_at[...] = w
+            st = self._steps[c] = (p1, p2 if c2 else None, w_at, g, gain, rho)
+        return st
 
     def factorisations(self, c0: float) -> _Factorisations:
         fac = self._green.get(c0)
         if fac is None:
-            _, _, g, gain = self._operator(c0)
+            _, _, g, gain, _ = self._operator(c0)
             b = self.basis
             s2 = np.kron(b.s_y, b.s_z)
             fac = self._green[c0] = _Factorisations((s2 * (g * gain).ravel()[None, :]) @ s2)
         return fac
 
+    def face_in(self, values: np.ndarray) -> np.ndarray:
+        """A face array ``(ny, nz)`` in face space (its lateral modes)."""
+        return self.basis.lateral(values)
+
+    def face_out(self, modes: np.ndarray) -> np.ndarray:
+        """The face array of face-space ``modes`` (the transform is its own inverse)."""
+        return self.basis.lateral(modes)
+
     def load(self, phi: np.ndarray, phi_prev: np.ndarray) -> None:
-        self.a, self.a_prev = self.basis.forward(phi), self.basis.forward(phi_prev)
-        self.version += 1
+        self.restore((self.basis.forward(phi), self.basis.forward(phi_prev)))
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.a, self.a_prev
+        # copies: the state's own arrays are overwritten by later steps
+        return self.a.copy(), self.a_prev.copy()
 
     def restore(self, saved: tuple[np.ndarray, np.ndarray]) -> None:
-        self.a, self.a_prev = saved
+        self.a, self.a_prev, self._spare = self._cycle
+        self.a[...], self.a_prev[...] = saved
         self.version += 1
 
     def prepare(
-        self, c: Coefficients, face_rhs: np.ndarray, need_face: bool = True
+        self, c: Coefficients, src: np.ndarray, need_face: bool = True
     ) -> tuple[object, np.ndarray | None]:
-        """The free step (no contact traction): a token for :meth:`finish` and its face
-        (None unless ``need_face``)."""
-        c0, c1, c2 = c
-        inv, _, g, gain = self._operator(c0)
-        b = self.basis
-        base = self.a * (-c1)
-        if c2:
-            base -= c2 * self.a_prev
-        base *= inv
-        src = b.lateral(face_rhs)
+        """The free step (no contact traction) with the face source ``src`` (face space).
+
+        Returns a token for :meth:`finish` and the free step's face, ``(ny, nz)`` (None
+        unless ``need_face``).
+        """
+        p1, p2, _, g, gain, _ = self._stepper(c)
+        # the new state goes into the spare array (a prepare without a commit, a step
+        # that failed, leaves the state as it was)
+        base = np.multiply(self.a, p1, out=self._spare)
+        if p2 is not None:
+            base += np.multiply(self.a_prev, p2, out=self._scratch)
         face_modes = None
-        if need_face or self._robin(c0):
-            face_modes = (b.face_row @ base.reshape(base.shape[0], -1)).reshape(src.shape)
+        if need_face or self._layer:
+            face_modes = (self.basis.face_row @ base.reshape(self._flat)).reshape(src.shape)
+        token = (c, base, src, face_modes)
         if not need_face:
-            return (base, src, face_modes), None
+            return token, None
         # with the layer's face term the face value is (face(base) + g·src) / (1 + ρ g)
-        return (base, src, face_modes), b.lateral((face_modes + g * src) * gain)
+        free = face_modes + g * src
+        if self._layer:
+            free *= gain
+        return token, self.basis.lateral(free)
 
-    def finish(self, token: object, c0: float, extra: np.ndarray | None) -> np.ndarray:
-        """The step's state once the contact traction's face source ``extra`` is known."""
-        base, src, face_modes = token  # type: ignore[misc]
-        _, w, g, gain = self._operator(c0)
+    def finish(
+        self, token: object, extra: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The step's state once the contact traction's face source ``extra`` is known.
+
+        Returns the state and, with a layer, its face in face space (the layer's next
+        force needs it; without a layer None).
+        """
+        c, base, src, face_modes = token  # type: ignore[misc]
+        _, _, w, g, gain, rho = self._stepper(c)
         total = src if extra is None else src + self.basis.lateral(extra)
-        rho = self._robin(c0)
-        if not rho:
-            self._new_face_modes = None
-            return base + w * total[None, :, :]
-        face_new = (face_modes + g * total) * gain
-        self._new_face_modes = face_new
+        # base is the spare array, this step's alone until commit: update it in place
+        if not self._layer:
+            base += np.multiply(w, total, out=self._scratch)
+            return base, None
+        face_new = face_modes + g * total
+        face_new *= gain
         # the layer's face term acts on the new face value: base + w·(source − ρ·face)
-        return base + w * (total - rho * face_new)[None, :, :]
-
-    def new_face(self) -> np.ndarray:
-        """Face of the state :meth:`finish` made last (committed), without a depth sum."""
-        if self._new_face_modes is not None:
-            return self.basis.lateral(self._new_face_modes)
-        return self.face()
+        base += np.multiply(w, total - rho * face_new, out=self._scratch)
+        return base, face_new
 
     def commit(self, state: np.ndarray) -> None:
-        self.a_prev, self.a = self.a, state
+        # state is the spare array prepare filled; the oldest becomes the next spare
+        self._spare, self.a_prev, self.a = self.a_prev, self.a, state
         self.version += 1
 
     def field(self) -> np.ndarray:
@@ -223,10 +308,21 @@ class _SpectralState:
 
 
 class _FieldState:
-    """State as the field itself, stepped with a prefactored sparse LU (any masked grid)."""
+    """State as the field itself, stepped with a prefactored sparse LU (any masked grid).
 
-    def __init__(self, grid: Grid, theta: Theta, dt: float, robin: Callable[[float], float]):
+    Face space is the face itself.
+    """
+
+    def __init__(
+        self,
+        grid: Grid,
+        theta: Theta,
+        dt: float,
+        robin: Callable[[float], float],
+        layer: bool,
+    ):
         self._grid, self._theta, self._dt, self._robin = grid, theta, dt, robin
+        self._layer = layer
         self._solvers: dict[float, SparseSolver] = {}
         self._green: dict[float, _Factorisations] = {}
         self.version = 0
@@ -246,6 +342,12 @@ class _FieldState:
             fac = self._green[c0] = _Factorisations(self._solver(c0).face_green())
         return fac
 
+    def face_in(self, values: np.ndarray) -> np.ndarray:
+        return values
+
+    def face_out(self, values: np.ndarray) -> np.ndarray:
+        return values.copy()
+
     def load(self, phi: np.ndarray, phi_prev: np.ndarray) -> None:
         self.phi, self.phi_prev = phi.copy(), phi_prev.copy()
         self.version += 1
@@ -258,20 +360,23 @@ class _FieldState:
         self.version += 1
 
     def prepare(
-        self, c: Coefficients, face_rhs: np.ndarray, need_face: bool = True
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, c: Coefficients, src: np.ndarray, need_face: bool = True
+    ) -> tuple[tuple[float, np.ndarray], np.ndarray]:
         _, c1, c2 = c
         rhs = -c1 * self.phi - c2 * self.phi_prev
-        rhs[-1] += face_rhs
+        rhs[-1] += src
         free = self._solver(c[0]).solve(rhs)
-        return free, free[-1]
+        return (c[0], free), free[-1]
 
-    def finish(self, token: np.ndarray, c0: float, extra: np.ndarray | None) -> np.ndarray:
-        if extra is None:
-            return token
-        rhs = np.zeros(self._grid.shape)
-        rhs[-1] = extra
-        return token + self._solver(c0).solve(rhs)
+    def finish(
+        self, token: tuple[float, np.ndarray], extra: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        c0, state = token
+        if extra is not None:
+            rhs = np.zeros(self._grid.shape)
+            rhs[-1] = extra
+            state = state + self._solver(c0).solve(rhs)
+        return state, state[-1] if self._layer else None
 
     def commit(self, state: np.ndarray) -> None:
         self.phi_prev, self.phi = self.phi, state
@@ -283,8 +388,59 @@ class _FieldState:
     def face(self) -> np.ndarray:
         return self.phi[-1]
 
-    def new_face(self) -> np.ndarray:
-        return self.phi[-1]
+
+class _LayerHistory:
+    """The contact layer's face compression and force, now and one step back (face space).
+
+    Both steps sit in one ``(2 steps, 2 kinds, ny, nz)`` buffer used as a ring, so the
+    layer's history (a fixed combination of the four arrays) is one small matrix product
+    and a step writes its new pair over the oldest instead of copying the others along.
+    """
+
+    def __init__(self, face_shape: tuple[int, int]) -> None:
+        self._buf = np.zeros((2, 2, *face_shape))
+        self._rows = self._buf.reshape(4, -1)
+        self._now = 0
+
+    def reset(self, face_now: np.ndarray, face_prev: np.ndarray) -> None:
+        """Start from rest of the layer with the given face compressions."""
+        self._buf[...] = 0.0
+        self._now = 0
+        self._buf[0, 0] = face_now
+        self._buf[1, 0] = face_prev
+
+    def history(self, weights: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """``weights[now] @ [U, t_L of the two steps]``, shape ``(k, ny, nz)``.
+
+        ``weights`` holds the same ``k × 4`` matrix for either step in the buffer's first
+        slot, its columns ordered ``U_now, t_L now, U_before, t_L before`` by slot.
+        """
+        out = weights[self._now] @ self._rows
+        return out.reshape(out.shape[0], *self._buf.shape[2:])
+
+    def push(self, face: np.ndarray, gain: float, history: np.ndarray | None) -> None:
+        """The new step: face compression ``face``, layer force ``gain·face + history``."""
+        new = 1 - self._now
+        slot = self._buf[new]
+        slot[0] = face
+        np.multiply(face, gain, out=slot[1])
+        if history is not None:
+            slot[1] += history
+        self._now = new
+
+    def now(self) -> np.ndarray:
+        """``(U, t_L)`` of the last step, a copy ``(2, ny, nz)``."""
+        return self._buf[self._now].copy()
+
+    def layer(self) -> np.ndarray:
+        """``t_L`` of the last step (a view into the buffer: copy it to keep it)."""
+        return self._buf[self._now, 1]
+
+    def load(self, now: np.ndarray, before: np.ndarray | None = None) -> None:
+        """Overwrite the last step's pair (and, if given, the one before)."""
+        self._buf[self._now] = now
+        if before is not None:
+            self._buf[1 - self._now] = before
 
 
 class ViscoelasticPlant:
@@ -340,10 +496,15 @@ class ViscoelasticPlant:
         self._source = face_source_scale(grid)
         self._mask3 = np.broadcast_to(grid.mask, grid.shape)
         self._state: _SpectralState | _FieldState
+        layer = self.contact_layer_mm is not None
         if grid.cross_section in ("rectangle", "column"):
-            self._state = _SpectralState(grid, theta, self.dt, self._robin)
+            self._state = _SpectralState(grid, theta, self.dt, self._robin, layer)
         else:
-            self._state = _FieldState(grid, theta, self.dt, self._robin)
+            self._state = _FieldState(grid, theta, self.dt, self._robin, layer)
+        self._layer = _LayerHistory(grid.mask.shape) if layer else None
+        self._constants: dict[Coefficients, tuple] = {}
+        self._zero_src = self._state.face_in(np.zeros(grid.mask.shape))
+        self._zero_src.flags.writeable = False
         self._face_y, self._face_z = grid.face_coordinates()
         self._gap_cache: tuple[object, np.ndarray] | None = None
         self._reach_cache = np.zeros(grid.n_face, dtype=bool)
@@ -367,10 +528,11 @@ class ViscoelasticPlant:
         zeros = np.zeros(shape[1:])
         self.traction = zeros
         self._traction_prev = zeros
-        self.layer_traction = zeros
-        self._layer_prev = zeros
-        self._face_now = start[-1] * self.grid.mask
-        self._face_prev = before[-1] * self.grid.mask
+        if self._layer is not None:
+            self._layer.reset(
+                self._state.face_in(start[-1] * self.grid.mask),
+                self._state.face_in(before[-1] * self.grid.mask),
+            )
         self._active = np.zeros(self.grid.n_face, dtype=bool)
         self._steps = 0
         self._history = phi_prev is not None
@@ -380,6 +542,16 @@ class ViscoelasticPlant:
     def phi(self) -> np.ndarray:
         """Compression field, ``grid.shape``, mm (rebuilt on demand; do not modify)."""
         return self._state.field()
+
+    @property
+    def layer_traction(self) -> np.ndarray:
+        """The contact layer's share ``t_L`` of the traction, ``(ny, nz)``, N/mm².
+
+        Zero without a layer; rebuilt on demand from the layer's history.
+        """
+        if self._layer is None:
+            return np.zeros(self.grid.mask.shape)
+        return self._state.face_out(self._layer.layer())
 
     @property
     def face_phi(self) -> np.ndarray:
@@ -421,17 +593,36 @@ class ViscoelasticPlant:
         c0 = c[0]
         return th.beta * h * (c0 / dt - th.lam) / (1.0 + c0 * th.gamma / dt)
 
-    def _layer_history(self, c: Coefficients) -> np.ndarray:
-        """``B_L``: the part of the new layer force set by the previous steps, N/mm²."""
-        h = self.contact_layer_mm
+    def _step_constants(self, c: Coefficients) -> tuple:
+        """``(κ, A_L, layer weights or None, w1, w2)`` of the step ``c``.
+
+        Computed once per scheme (the plant's parameters are fixed), since a step would
+        otherwise spend more on these scalars than on some of its array passes.
+
+        The layer's history ``B_L``, the part of the new layer force set by the previous
+        steps (N/mm², eq. general1D discretised like ``φ_t``), is
+        ``(β h (c1 U + c2 U⁻) − γ (c1 t_L + c2 t_L⁻)) / (dt + c0 γ)``; its weights come as
+        the two ``2 × 4`` matrices :meth:`_LayerHistory.history` takes, the first row
+        giving the step's face source ``−κ B_L``, the second ``B_L``. None for a history-
+        free scheme (static) or without a layer. The traction reading's history source
+        is ``w1 t + w2 t⁻``, i.e. ``a2 (c1 t + c2 t⁻)`` scaled to the face.
+        """
+        hit = self._constants.get(c)
+        if hit is not None:
+            return hit
+        th, dt, h = self.theta, self.dt, self.contact_layer_mm
         c0, c1, c2 = c
-        if h is None or (c1 == 0 and c2 == 0):
-            return self._zero_face
-        th, dt = self.theta, self.dt
-        out = th.beta * h * (c1 * self._face_now + c2 * self._face_prev)
-        out -= th.gamma * (c1 * self.layer_traction + c2 * self._layer_prev)
-        out /= dt * (1.0 + c0 * th.gamma / dt)
-        return out
+        kappa = self._kappa(c0)
+        weights = None
+        if h is not None and (c1 != 0 or c2 != 0):
+            k = np.array([th.beta * h * c1, th.beta * h * c2, -th.gamma * c1, -th.gamma * c2])
+            k /= dt * (1.0 + c0 * th.gamma / dt)
+            by_slot = k[[0, 2, 1, 3]], k[[1, 3, 0, 2]]  # (U, t_L) now in slot 0, or in slot 1
+            weights = tuple(np.stack([-kappa * row, row]) for row in by_slot)
+        a2 = self._source * th.a2
+        hit = (kappa, self._layer_gain(c), weights, a2 * c1, a2 * c2)
+        self._constants[c] = hit
+        return hit
 
     def _kappa(self, c0: float) -> float:
         """Face source per unit contact traction at the new time (the rhs of a step)."""
@@ -444,12 +635,32 @@ class ViscoelasticPlant:
         """Implicit face term of the layer: the bulk's traction is ``t − A_L φ − B_L``."""
         return self._kappa(c0) * self._layer_gain((c0, 0.0, 0.0)) if self.contact_layer_mm else 0.0
 
-    def _history_face(self, c: Coefficients, layer_history: np.ndarray) -> np.ndarray:
-        if self.contact_layer_mm is None:
-            _, c1, c2 = c
-            a2 = self._source * self.theta.a2
-            return a2 * (c1 * self.traction + c2 * self._traction_prev)
-        return -self._kappa(c[0]) * layer_history
+    def _source_and_history(
+        self, k: tuple, traction: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The step's face source in face space (history, and ``κ·traction`` if given)
+        and the layer's history ``B_L`` (None if it has none).
+
+        The layer's history stays in face space, so it costs one small product and no
+        transform; only the traction reading's history and a prescribed traction are
+        transformed (once, together).
+        """
+        kappa, _, weights, t1, t2 = k
+        if self._layer is None:
+            src = t1 * self.traction + t2 * self._traction_prev
+            if traction is not None:
+                src += kappa * traction
+            return self._state.face_in(src), None
+        if weights is None:
+            if traction is None:
+                return self._zero_src, None
+            return self._state.face_in(kappa * traction), None
+        hist = self._layer.history(weights)
+        if traction is None:
+            return hist[0], hist[1]
+        src = self._state.face_in(kappa * traction)
+        src += hist[0]
+        return src, hist[1]
 
     # -- stepping --------------------------------------------------------------------
     def _plan(self, level: float, corners: bool = True) -> Coefficients | None:
@@ -481,17 +692,14 @@ class ViscoelasticPlant:
         self,
         state: np.ndarray,
         traction_next: np.ndarray,
-        c: Coefficients,
-        layer_history: np.ndarray,
+        k: tuple,
+        face_next: np.ndarray | None,
+        layer_history: np.ndarray | None,
     ) -> None:
         self._state.commit(state)
-        if self.contact_layer_mm is not None:
-            face_next = self._state.new_face()
-            layer_next = self._layer_gain(c) * face_next + layer_history
-            if not self._full_mask:
-                layer_next = np.where(self.grid.mask, layer_next, 0.0)
-            self._layer_prev, self.layer_traction = self.layer_traction, layer_next
-            self._face_prev, self._face_now = self._face_now, face_next
+        if self._layer is not None:
+            # t_L = A_L U + B_L; U and B_L are zero off Γ, so t_L is too
+            self._layer.push(face_next, k[1], layer_history)  # type: ignore[arg-type]
         self._traction_prev, self.traction = self.traction, traction_next
         self._steps += 1
 
@@ -514,23 +722,28 @@ class ViscoelasticPlant:
         one_step(_BE_HALF, 0.5 if midpoint else 1.0)
         one_step(_BE_HALF, 1.0)
         half = self._save()
-        a, traction, layer, face, _ = (2 * h - f for h, f in zip(half, full, strict=True))
-        a_then, traction_then, layer_then, face_then, steps = saved
+        a, traction, layer = (2 * h - f for h, f in zip(half[:3], full[:3], strict=True))
+        a_then, traction_then, layer_then, steps = saved
         self._state.restore((a, a_then))
         self.traction, self._traction_prev = traction, traction_then
         if unilateral:
             self.traction = np.maximum(traction, 0.0)
-        self.layer_traction, self._layer_prev = layer, layer_then
-        self._face_now, self._face_prev = face, face_then
+        if self._layer is not None:
+            self._layer.load(layer, layer_then)
         self._steps = steps + 1
         self._history = True
 
     def _save(self) -> tuple:
         a = self._state.snapshot()[0]
-        return (a, self.traction, self.layer_traction, self._face_now, self._steps)
+        # the layer's arrays live in a ring buffer that later steps overwrite: copy them
+        layer = np.zeros(0) if self._layer is None else self._layer.now()
+        return (a, self.traction, layer, self._steps)
 
     def _load(self, saved: tuple) -> None:
-        a, self.traction, self.layer_traction, self._face_now, self._steps = saved
+        a, self.traction, layer, self._steps = saved
+        if self._layer is not None:
+            # the half steps are backward Euler: they read only the last step's pair
+            self._layer.load(layer)
         self._state.restore((a, self._state.snapshot()[1]))
 
     def step_traction(self, traction: np.ndarray | float) -> None:
@@ -541,28 +754,34 @@ class ViscoelasticPlant:
         traction : ndarray of shape (ny, nz), or float
             Traction at ``t + dt``, N/mm² (positive presses into the sample).
         """
-        q = np.broadcast_to(np.asarray(traction, dtype=float), self.traction.shape)
-        q = np.where(self.grid.mask, q, 0.0)
+        # a fresh array (the caller's may change); assignment broadcasts and converts
+        q = np.empty(self.grid.mask.shape)
+        q[...] = traction
+        if not self._full_mask:
+            q = np.where(self.grid.mask, q, 0.0)
         q_last = self.traction
+        full = self._full_mask
 
         def one_step(c: Coefficients, w: float) -> None:
             q_now = q if w == 1.0 else q_last + w * (q - q_last)
-            layer_history = self._layer_history(c)
-            rhs = self._history_face(c, layer_history) + self._kappa(c[0]) * q_now
-            token, _ = self._state.prepare(c, rhs, need_face=False)
-            self._active = q_now[self.grid.mask] > 0
-            self._advance(self._state.finish(token, c[0], None), q_now, c, layer_history)
+            k = self._step_constants(c)
+            src, layer_history = self._source_and_history(k, q_now)
+            token, _ = self._state.prepare(c, src, need_face=False)
+            self._active = (q_now.ravel() if full else q_now[self.grid.mask]) > 0
+            state, face = self._state.finish(token, None)
+            self._advance(state, q_now, k, face, layer_history)
 
         # a force program restarts only after a reset: the identification's excitation
         # programs are smooth, and a restart on every bend of a fast multisine would
         # trade BDF2's error for the extrapolated step's on most steps
-        plan = self._plan(float(q.sum()), corners=False)
+        level = float(q.sum())
+        plan = self._plan(level, corners=False)
         if plan is None:
             self._extrapolated(one_step, midpoint=self._history, unilateral=False)
         else:
             one_step(plan, 1.0)
             self._history = True
-        self._remember(float(q.sum()))
+        self._remember(level)
 
     def step_indent(
         self, depth_mm: float, template: Template, centre_yz: tuple[float, float] = (0.0, 0.0)
@@ -599,9 +818,10 @@ class ViscoelasticPlant:
     def _contact_step(self, c: Coefficients, target: np.ndarray, depth_mm: float) -> int:
         """One step of the unilateral contact problem; returns the active-set iterations."""
         grid = self.grid
-        kappa = self._kappa(c[0])
-        layer_history = self._layer_history(c)
-        token, free_face_2d = self._state.prepare(c, self._history_face(c, layer_history))
+        k = self._step_constants(c)
+        kappa = k[0]
+        src, layer_history = self._source_and_history(k, None)
+        token, free_face_2d = self._state.prepare(c, src)
         free_face = free_face_2d.ravel() if self._full_mask else free_face_2d[grid.mask]
         # target is −inf where the tip cannot reach, so "face < limit" is False there
         limit = target - 1e-12 * max(1.0, abs(depth_mm))
@@ -634,9 +854,10 @@ class ViscoelasticPlant:
                 else:
                     q_field = np.zeros(grid.mask.shape)
                     q_field[grid.mask] = q
-        state = self._state.finish(token, c[0], None if q_field is None else kappa * q_field)
+        state, face = self._state.finish(token, None if q_field is None else kappa * q_field)
         self._active = active
-        self._advance(state, self._zero_face if q_field is None else q_field, c, layer_history)
+        traction = self._zero_face if q_field is None else q_field
+        self._advance(state, traction, k, face, layer_history)
         return iterations
 
     def _gap(self, template: Template, centre_yz: tuple[float, float]) -> np.ndarray:
