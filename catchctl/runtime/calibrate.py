@@ -1164,20 +1164,37 @@ def _weakest_relative(ident: Identification) -> np.ndarray | None:
 # ---- outputs ----------------------------------------------------------------------------
 
 
-def _figure(result_ident: Identification, reference: np.ndarray, title: str) -> bytes:
-    """θ̂(t) converging and the observer error, as PNG bytes (off-screen)."""
+def _figure(
+    result_ident: Identification,
+    reference: np.ndarray,
+    title: str,
+    reference_layer: float | None = None,
+) -> bytes:
+    """The report figure as PNG bytes (off-screen).
+
+    Full field: θ̂(t) converging and the estimator's error over time. Contact face (one
+    estimate, no history): θ̂ against the reference with its 95 % intervals, and the
+    singular values that say what the face identifies.
+    """
     import io
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    ident = result_ident
     fig = Figure(figsize=(8.0, 6.0), dpi=100)
     FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    t, th, err = result_ident.history_t, result_ident.history_theta, result_ident.history_error
-    labels = ("ε", "a1", "a2", "λ")
+    labels = ["ε", "a1", "a2", "λ"]
+    theta, half, ref = list(ident.theta), list(ident.halfwidth), list(reference)
+    if ident.layer_mm is not None:
+        labels.append("h")
+        theta.append(ident.layer_mm)
+        half.append(ident.layer_halfwidth)
+        ref.append(reference_layer if reference_layer else ident.layer_mm)
+    t, th, err = ident.history_t, ident.history_theta, ident.history_error
     if th.shape[0] > 1:
-        rel = np.abs(th / reference[None, :] - 1.0)
+        ax1, ax2 = fig.subplots(2, 1, sharex=True)
+        rel = np.abs(th / np.asarray(reference)[None, :] - 1.0)
         for i in range(4):
             ax1.semilogy(t, np.maximum(rel[:, i], 1e-6), label=labels[i])
         ax1.axhline(0.01, color="k", lw=0.6, ls="--")
@@ -1187,12 +1204,38 @@ def _figure(result_ident: Identification, reference: np.ndarray, title: str) -> 
         names = ("rows below the face", "force rows (taxel noise)")
         for j in range(err.shape[1]):
             ax2.semilogy(t, np.maximum(err[:, j], 1e-12), label=names[j] if j < 2 else None)
-        ax2.set_ylabel("observer error RMS / signal RMS")
+        ax2.set_ylabel(
+            "fit residual RMS / signal RMS"
+            if ident.layer is not None
+            else "observer error RMS / signal RMS"
+        )
         ax2.legend(loc="lower right", fontsize=8)
+        ax2.set_xlabel("time in the window, s")
     else:
-        ax1.bar(labels, result_ident.theta / reference - 1.0)
-        ax1.set_ylabel("θ̂/θ_ref − 1")
-    ax2.set_xlabel("time in the window, s")
+        ax1, ax2 = fig.subplots(2, 1)
+        x = np.arange(len(labels))
+        rel = np.asarray(theta) / np.asarray(ref) - 1.0
+        rel_half = np.asarray(half) / np.abs(np.asarray(ref))
+        ax1.errorbar(x, rel, yerr=rel_half, fmt="o", capsize=4)
+        ax1.axhline(0.0, color="k", lw=0.6)
+        ax1.set_xticks(x, labels)
+        ax1.set_ylabel("θ̂/θ_ref − 1, 95 % interval")
+        ax1.set_xlabel("parameter")
+        if ident.face is not None:
+            sv = ident.face.singular_values / ident.face.singular_values[0]
+            ax2.bar(np.arange(sv.size), np.maximum(sv, 1e-12))
+            ax2.set_yscale("log")
+            ax2.axhline(1e-3, color="k", lw=0.6, ls="--")
+            ax2.set_xticks(np.arange(sv.size), [f"s{i + 1}" for i in range(sv.size)])
+            ax2.set_ylabel("singular value / largest")
+            ax2.set_xlabel(
+                "directions of the output-error Jacobian in log θ (below the dashed line: "
+                "not identified)",
+                fontsize=8,
+            )
+        else:
+            ax2.set_axis_off()
+            fig.delaxes(ax2)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     buf = io.BytesIO()
@@ -1361,7 +1404,14 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     if cfg.figure:
         ref = true_theta if true_theta is not None else ident.theta
         label = "true θ (simulator)" if true_theta is not None else "final θ̂"
-        png = _figure(ident, ref, f"{material.name}: θ̂(t) relative to {label}; {ident.channel}")
+        true_h = next((r.true_layer_mm for r in runs if r.true_layer_mm), None)
+        what = "θ̂(t)" if ident.channel == "field" else "θ̂"
+        png = _figure(
+            ident,
+            ref,
+            f"{material.name}: {what} relative to {label}; channel {ident.channel}",
+            true_h if true_theta is not None else None,
+        )
         result.figure_path = atomic_write_bytes(cal_dir / "report.png", png)
     meta = {
         "kind": "calibration-result",
