@@ -154,10 +154,12 @@ def simulate_cmd(
     reading: Annotated[
         str,
         typer.Option(
-            help="How the contact force enters the PDE: traction (superseded, the default "
-            "until calibrate moves) or contact-layer (docs/model.md §1)."
+            help="How the contact force enters the PDE: contact-layer (docs/model.md §1) or "
+            "traction (the superseded face-traction reading)."
         ),
-    ] = "traction",
+        # a literal, not model.material.DEFAULT_READING: help must not import the numerics
+        # (tests/test_cli_startup.py); test_cli_help checks the two agree
+    ] = "contact-layer",
 ) -> None:
     """Open-loop ramp-and-hold press on the built-in plant: watch the material relax or creep.
 

@@ -42,9 +42,10 @@ READINGS = ("traction", "contact-layer")
 """How the contact force enters the PDE (docs/model.md §1): the superseded face traction,
 or the contact layer."""
 
-DEFAULT_READING = "traction"
-"""The reading the library and the simulator use until calibrate's identification has
-moved to the contact layer (docs/model.md §8); ``--reading contact-layer`` opts in."""
+DEFAULT_READING = "contact-layer"
+"""The reading the library, the simulator and the controller use (docs/model.md §1): the
+contact layer, which relaxes and creeps as a standard linear solid. ``reading="traction"``
+(``--reading traction``) still selects the superseded face-traction reading."""
 
 REFERENCE_CONTACT_RADIUS_MM = 4.0
 """Contact radius at which a material given by θ alone relaxes to its default ratio, mm;
