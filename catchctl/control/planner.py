@@ -5,23 +5,30 @@ in contact (``scheme="static"`` of the plant: ``−(εΔ + λ)φ = a1 f`` with u
 contact) over a ladder of depths, once, and then answers in microseconds: which depth,
 deformation field, contact set and face traction give a resultant force ``F``. The
 reference is the field whose quasi-static force equals the target; the outer loop
-corrects it. Pure numerics.
+corrects it.
+
+Under the contact-layer reading the contact is a standard linear solid: a depth reached
+quickly first carries the layer's unrelaxed force and then relaxes onto the quasi-static
+one. The planner then also tabulates that instantaneous force–depth map, and
+:class:`HeldForcePlan` turns a force program into the depth program that holds it (the
+contact creeps in, docs/control.md §1, "Planning a held force"). Pure numerics.
 """
 
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from catchctl.errors import InputError
 from catchctl.model.grid import Grid
-from catchctl.model.material import Theta
+from catchctl.model.material import FREE_FACE_LAG, Theta
 from catchctl.model.plant import ViscoelasticPlant
 from catchctl.model.templates import Template
 
-__all__ = ["PlannedReference", "QuasiStaticPlanner"]
+__all__ = ["HeldForcePlan", "PlannedReference", "QuasiStaticPlanner"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,14 @@ class QuasiStaticPlanner:
         spans only the useful range, finely); default: the whole safe depth.
     contact_layer_mm : float or None
         The sample's contact layer (the plant's reading, docs/model.md §1).
+
+    Attributes
+    ----------
+    depths, forces : ndarray
+        The table: depths (mm) and their quasi-static (relaxed) resultant forces (N).
+    instant_forces : ndarray or None
+        The unrelaxed force at the same depths, N: the layer at its instantaneous
+        stiffness ``β h/γ`` beside the elastic bulk (None without a viscous layer).
     """
 
     def __init__(
@@ -114,6 +129,23 @@ class QuasiStaticPlanner:
         self.depths = depths
         self._depth_list = depths.tolist()
         self.forces = np.maximum.accumulate(np.array(forces))
+        self.instant_forces: np.ndarray | None = None
+        if contact_layer_mm is not None and theta.gamma > 0:
+            # The unrelaxed layer is the static one with k h replaced by β h/γ; the static
+            # scheme's layer spring is −β λ h, so a layer h/(−λ γ) thick gives it while the
+            # bulk keeps its own λ (docs/model.md §1).
+            instant = ViscoelasticPlant(
+                grid,
+                theta,
+                dt=1.0,
+                scheme="static",
+                contact_layer_mm=contact_layer_mm / (-theta.lam * theta.gamma),
+            )
+            unrelaxed = []
+            for d in depths:
+                instant.step_indent(float(d), template)
+                unrelaxed.append(instant.resultant_force())
+            self.instant_forces = np.maximum.accumulate(np.array(unrelaxed))
         self._fields = np.array(fields)
         self._tractions = np.array(tractions)
         self._contacts = np.array(contacts)
@@ -168,3 +200,66 @@ class QuasiStaticPlanner:
     def plan(self, force_n: float) -> PlannedReference:
         """The reference whose quasi-static force equals ``force_n``."""
         return self.at_depth(self.depth_for_force(force_n))
+
+
+class HeldForcePlan:
+    """The depth program that holds a force program on a contact-layer sample.
+
+    Per face node the contact is the Zener law of docs/model.md §1, ``t + γ ṫ = (K_B +
+    k h) φ + γ (K_B + β h/γ) φ̇``. Summed over a contact whose set changes slowly, the
+    resultant obeys ``F + γ Ḟ = F∞(d) + γ d/dt F0(d)`` with the planner's relaxed and
+    instantaneous maps ``F∞``, ``F0``. Holding ``F = F_d`` needs ``y = F0(d)`` with
+
+        γ (y − F_d)' = F_d − F∞(F0⁻¹(y)),
+
+    so a step of the target moves ``y`` (the depth) by the unrelaxed step at once, and the
+    depth then creeps onto the quasi-static ``F∞⁻¹(F_d)`` with the retardation time
+    ``γ F0/F∞``. Each control step integrates this exactly for the local ratio
+    ``r = F∞/F0`` (exponential update); the state ``y − F_d`` is continuous through a
+    step of the target.
+
+    γ is the resultant's relaxation time: θ̂'s Maxwell lag times the free face's
+    :data:`~catchctl.model.material.FREE_FACE_LAG` (the free face around the contact sinks
+    in on the layer's time and lengthens the resultant's time by that factor; measured in
+    tests/test_plant_viscoelasticity.py).
+
+    Parameters
+    ----------
+    planner : QuasiStaticPlanner
+        A planner with an instantaneous map (``instant_forces`` not None).
+    dt : float
+        Control step, s.
+    """
+
+    def __init__(self, planner: QuasiStaticPlanner, dt: float) -> None:
+        if planner.instant_forces is None:
+            raise InputError("a held-force plan needs the planner's instantaneous map")
+        if not math.isfinite(dt) or dt <= 0:
+            raise InputError(f"plan step must be > 0 s, got {dt!r}")
+        self.planner = planner
+        self.gamma_s = FREE_FACE_LAG * planner.theta.gamma
+        self.dt = float(dt)
+        instant = planner.instant_forces
+        relaxed = planner.forces
+        # the ratio where the forces are still tiny: the first loaded table row
+        loaded = np.flatnonzero(instant > 0)
+        self._r0 = float(relaxed[loaded[0]] / instant[loaded[0]]) if loaded.size else 1.0
+        self._lag = 0.0
+
+    def reset(self) -> None:
+        """Back to rest (no force, no depth)."""
+        self._lag = 0.0
+
+    def depth(self, y: float) -> float:
+        """Depth whose instantaneous force is ``y``, mm."""
+        assert self.planner.instant_forces is not None
+        return float(np.interp(max(y, 0.0), self.planner.instant_forces, self.planner.depths))
+
+    def step(self, force_n: float) -> float:
+        """The depth for the target ``force_n`` at the next step, mm."""
+        f = max(float(force_n), 0.0)
+        y = f + self._lag
+        relaxed = float(np.interp(self.depth(y), self.planner.depths, self.planner.forces))
+        r = relaxed / y if y > 0 and relaxed > 0 else self._r0
+        self._lag += -math.expm1(-r * self.dt / self.gamma_s) * (f - relaxed) / r
+        return self.depth(f + self._lag)

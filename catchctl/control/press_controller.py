@@ -29,7 +29,7 @@ from catchctl.control.admittance import AdmittanceFilter
 from catchctl.control.backstepping import BoundaryController, RateLimiter
 from catchctl.control.field_observer import FieldObserver
 from catchctl.control.gains import AdmittanceGains, inner_loop_coefficients
-from catchctl.control.planner import QuasiStaticPlanner
+from catchctl.control.planner import HeldForcePlan, QuasiStaticPlanner
 from catchctl.errors import InputError
 from catchctl.model.grid import Grid
 from catchctl.model.material import Theta
@@ -41,6 +41,7 @@ __all__ = [
     "PressController",
     "PressTargets",
     "force_profile",
+    "resultant_rate_coefficient",
 ]
 
 LAMBDA_REF_PER_S = 1.0
@@ -82,6 +83,41 @@ def force_profile(
         )
 
     return sine
+
+
+def resultant_rate_coefficient(a1: float, theta: Theta, contact_layer_mm: float | None) -> float:
+    """The admittance filter's resultant-level a2, mm/N (docs/control.md §1, "The map").
+
+    G's zero at ``−1/γ̂`` cancels the pole the contact's force/depth response has at the
+    material's Maxwell lag under either reading. What is left differs:
+
+    * face traction (``contact_layer_mm`` None): the force lags the strain, ``P(s) ≈
+      K/(1 + γ s)``, so ``G P → λ_ref/(λ1 + λ2 s)`` rolls off: ``a2 = γ̂ a1``.
+    * contact layer: the layer's force leads the strain, ``P(s) = K∞ (1 + γ_c s)/(1 +
+      γ s)`` with the retardation time ``γ_c = γ K0/K∞``; with ``a2 = γ̂ a1`` the loop
+      gain stays ``λ_ref γ_c/λ2`` (1.7–3.3 for the soft samples) up to the frame rate,
+      and the 60 Hz frame hold turns that into a limit cycle against the rate limit.
+      ``a2 = 0`` keeps ``G(0)`` and makes ``G`` fall as ``1/s``, as ``P⁻¹ λ_ref/(λ1 +
+      λ2 s)`` does: the loop gain falls off above ``1/γ`` and crosses 1 near
+      ``λ_ref/(λ2 K∞/K0)``, well below the frame rate.
+
+    Parameters
+    ----------
+    a1 : float
+        The resultant-level a1, mm/(N·s).
+    theta : Theta
+        θ̂ (its γ̂ = a2/a1).
+    contact_layer_mm : float or None
+        The controller's contact layer (None: the face-traction reading).
+
+    Returns
+    -------
+    float
+        a2 for :class:`~catchctl.control.admittance.AdmittanceFilter`, mm/N.
+    """
+    if contact_layer_mm is None:
+        return theta.gamma * a1
+    return 0.0
 
 
 @dataclass(frozen=True)
@@ -153,12 +189,17 @@ class PressController:
             force_cap_n=3 * targets.nominal_force_n,
             contact_layer_mm=contact_layer_mm,
         )
+        # a contact-layer sample creeps under a held force: plan the creep, not only its end
+        self.held: HeldForcePlan | None = None
+        if self.planner.instant_forces is not None:
+            self.held = HeldForcePlan(self.planner, dt)
         nominal = self.planner.plan(targets.nominal_force_n)
         compliance = nominal.compliance_mm_per_n
         if not math.isfinite(compliance):
             compliance = targets.max_depth_mm / max(self.planner.max_force_n, 1e-9)
         a1 = compliance * LAMBDA_REF_PER_S
-        self.admittance = AdmittanceFilter(a1, theta.gamma * a1, gains, dt, hold="zoh")
+        a2 = resultant_rate_coefficient(a1, theta, contact_layer_mm)
+        self.admittance = AdmittanceFilter(a1, a2, gains, dt, hold="zoh")
         eps_star, lam_star = inner_loop_coefficients(theta.epsilon, theta.lam, gains)
         self.boundary = BoundaryController.from_grid(grid, eps_star, lam_star)
         self.observer = FieldObserver(grid, theta, template, frame_period_s, contact_layer_mm)
@@ -178,6 +219,8 @@ class PressController:
     def reset(self) -> None:
         """Back to rest before a run."""
         self.admittance.reset()
+        if self.held is not None:
+            self.held.reset()
         self.observer.reset()
         self.limiter.reset(0.0)
         self._measured_force = 0.0
@@ -192,7 +235,10 @@ class PressController:
     def step(self, t: float) -> ControlOutput:
         """The depth command for station time ``t`` (one 1 kHz step)."""
         f_target = self.targets.profile(t)
-        planned = self.planner.depth_for_force(f_target)
+        if self.held is not None:
+            planned = self.held.step(f_target)
+        else:
+            planned = self.planner.depth_for_force(f_target)
         correction = self.admittance.step(f_target - self._measured_force)
         d_ref = min(max(planned + correction, 0.0), self.targets.max_depth_mm)
         k, w = self.planner.bracket(d_ref)
