@@ -55,17 +55,19 @@ seed = 11
 duration_s = 2.0
 sample_times_s = [1.0, 2.0]
 """
+# two excitations: the contact-layer fit's 95 % intervals are block-sandwich intervals
+# across runs, and one 2 s run leaves them undefined (NaN), so calibrate would refuse
 CALIBRATE = """
 [calibrate]
-runs = 1
+runs = 2
 duration_s = 2.0
-programs = ["multisine"]
+programs = ["multisine", "chirp"]
 channel = "field"
 force_source = "field"
 figure = false
 """
 SMALL = PRESSES + CALIBRATE
-"""2 materials × 2 trials of 2 s, each material calibrated first (one 2 s excitation)."""
+"""2 materials × 2 trials of 2 s, each material calibrated first (two 2 s excitations)."""
 
 app = typer.Typer()
 

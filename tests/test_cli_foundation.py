@@ -30,22 +30,31 @@ def test_materials_lists_every_material_with_theta_and_limits():
 
 
 def test_simulate_shows_the_face_settling_under_a_held_force():
-    """Force in, ramp and hold: the force holds and the face compression settles.
+    """Force in, ramp and hold: the force holds and the face creeps in like a solid.
 
-    In the traction reading the a2·f_t compliance is deposited in the face layer during
-    the ramp and then spreads into depth: the face first falls back, then creeps slowly
-    onto its limit, every change smaller than the one before.
+    Under the contact-layer reading (docs/model.md §1) a held force's indentation only
+    grows, each half second by less than the one before (the creep of a standard linear
+    solid is a sum of decaying exponentials with positive weights), onto a limit that
+    is Hertz's depth for the relaxed modulus, ``d = (9F²/(16 R E*²))^(1/3)``, less the
+    11–14 % the finite bonded block stiffens a sphere contact by (§1, "Statics").
     """
     result = runner.invoke(
         app,
         ["simulate", "--material", "foam", "--force-n", "6", "--duration", "3", "--json"],
     )
     assert result.exit_code == 0, result.output
-    rows = json.loads(result.output)["rows"]
+    data = json.loads(result.output)
+    assert data["reading"] == "contact-layer"
+    rows = data["rows"]
     assert all(abs(r["force_n"] - 6.0) < 0.05 for r in rows if r["t_s"] >= 1.0)
     after_ramp = np.array([r["max_compression_mm"] for r in rows if r["t_s"] >= 1.0])
-    steps = np.abs(np.diff(after_ramp))
-    assert np.all(np.diff(steps) < 0) and steps[-1] < 0.01 * steps[0]
+    steps = np.diff(after_ramp)
+    assert np.all(steps > 0) and np.all(np.diff(steps) < 0)
+    estar = 0.5 / (1 - 0.2**2)  # Table I: E = 0.5 MPa, ν = 0.2
+    hertz = (9 * 6.0**2 / (16 * 13.0 * estar**2)) ** (1 / 3)
+    limit = data["fit"]["final"]
+    assert after_ramp[-1] < limit < hertz
+    assert limit == pytest.approx(hertz * 1.12 ** (-2 / 3), rel=0.05)
 
 
 def test_simulate_indentation_prints_force_and_area():

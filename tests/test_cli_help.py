@@ -57,3 +57,16 @@ def test_defaults_are_shown():
         assert shown in text
     text = _help(("calibrate",))
     assert "[default: 3]" in text and "multisine, chirp, step, ramp" in text
+
+
+def test_simulate_reading_default_is_the_librarys():
+    """``--reading`` is spelled out in cli.py (help imports no numerics); it must be the
+    reading the library maps for."""
+    import typer.main
+
+    from catchctl.model.material import DEFAULT_READING
+
+    simulate = typer.main.get_command(app).commands["simulate"]  # type: ignore[attr-defined]
+    reading = next(p for p in simulate.params if p.name == "reading")
+    assert reading.default == DEFAULT_READING == "contact-layer"
+    assert "[default: contact-layer]" in _help(("simulate",))

@@ -51,10 +51,12 @@ relaxed_ratio = 0.4 }
 sample = { cross_section = "rectangle", width_mm = 40.0, height_mm = 40.0, thickness_mm = 30.0 }
 limits = { max_force_n = 15.0, max_depth_mm = 20.0, target_force_n = 8.0 }
 """
-# within the ranges, but the boundary kernel cannot take it on the sample's depth grid
+# within the ranges, but the boundary kernel cannot take it on the sample's depth grid; its
+# γ = a2/a1 is 1 µs so that the contact layer can relax (−λγ = 0.1 < 1): a longer lag is
+# refused earlier, by the layer's own check (tests/test_materials.py)
 FAST_DECAY = """\
 name = "fast-decay"
-theta = { epsilon = 1.0, a1 = 30.0, a2 = 24.0, lambda = -1e5 }
+theta = { epsilon = 1.0, a1 = 30.0, a2 = 3e-5, lambda = -1e5 }
 sample = { cross_section = "rectangle", width_mm = 40.0, height_mm = 40.0, thickness_mm = 30.0 }
 limits = { max_force_n = 15.0, max_depth_mm = 20.0, target_force_n = 8.0 }
 """

@@ -20,6 +20,7 @@ from catchctl.control.backstepping import (
     kernel,
     limit_depth,
 )
+from catchctl.control.gains import AdmittanceGains, inner_loop_coefficients
 from catchctl.errors import InputError
 from catchctl.model.grid import rectangle_grid
 
@@ -346,3 +347,66 @@ def test_rate_limiter_reaches_a_constant_target():
     assert outs[0] == pytest.approx(0.02)
     lim.reset(3.0)
     assert lim.value == 3.0
+
+
+# The library's θ under its default reading (the contact layer) on each Table II
+# material's own controller grid: ε is 10³–10⁴ mm²/s there, the depth grid 12 cells of a
+# 1–30 mm sample. λ1 puts λ* = 2 ε*(π²/δ² + μ_Γ), so the error PDE grows in open loop and
+# only the kernel can make it decay at the target rate.
+TABLE2 = (
+    "silicone-40a",
+    "silicone-60a",
+    "nano-foam",
+    "ceramic-plate",
+    "glass-tube",
+    "thin-porcelain",
+)
+
+
+@pytest.mark.parametrize(
+    "name",
+    # the soft default material and the glass tube (the farthest from its target, 3 %) in
+    # the default tier, ~1.5 s each; the other four in the slow tier
+    [
+        pytest.param(n, marks=[] if n in ("nano-foam", "glass-tube") else [pytest.mark.slow])
+        for n in TABLE2
+    ],
+)
+def test_inner_loop_decays_at_the_target_rate_on_the_library_materials(name, catalogue):
+    """The inner loop decays at ε*(π²/δ² + μ_Γ) (within 5 %) with the library's θ of the
+    default (contact-layer) reading, on each Table II sample's own box."""
+    material = catalogue.get(name)
+    assert material.reading == "contact-layer"
+    # the depth refined from the controller's 12 cells to 40 (the rate is compared with
+    # the continuous ε*(π²/δ² + μ_Γ), and the kernel's quadrature error on 12 cells is
+    # 4–8 % at this λ*), 4 mm sideways (the kernel acts per column; the lateral modes only
+    # add ε*μ_Γ, to 0.8 % at this spacing): seconds instead of minutes per material
+    grid = material.sample.grid(lateral_spacing_mm=4.0, depth_cells=40)
+    width, height = material.sample.width_mm, material.sample.height_mm
+    delta = material.sample.thickness_mm
+    mu = math.pi**2 / delta**2 + math.pi**2 / width**2 + math.pi**2 / height**2
+    lambda2 = 0.5
+    eps_star = material.theta.epsilon / (1 - lambda2)
+    target = eps_star * mu
+    lambda1 = 2 * target * (1 - lambda2) - material.theta.lam  # λ* = 2 ε* μ
+    gains = AdmittanceGains(lambda1, lambda2)
+    eps_c, lam_star = inner_loop_coefficients(material.theta.epsilon, material.theta.lam, gains)
+    assert eps_c == pytest.approx(eps_star) and lam_star == pytest.approx(2 * target)
+    x, y, z = grid.x[:-1], grid.y, grid.z
+    xx, yy, zz = np.meshgrid(x, y, z, indexing="ij")
+    phi0 = (
+        (xx / delta)
+        * (1 - (2 * yy / width) ** 2)
+        * (1 - (2 * zz / height) ** 2)
+        * (1 + 0.5 * np.sin(math.pi * xx / delta) + 0.3 * np.sin(2 * math.pi * yy / width))
+    )
+    lateral = [(grid.ny, grid.hy), (grid.nz, grid.hz)]
+    gains_u = BoundaryController.from_grid(grid, eps_star, lam_star).control(np.eye(grid.nx))
+    dt = 0.04 / target  # fitted_rate removes the step's effect on the rate exactly
+    open_loop = error_pde_operator(np.zeros(grid.nx), grid.hx, eps_star, lam_star, lateral)
+    grow = fitted_rate(open_loop, phi0, dt, 8.0 / target, 4.0 / target)
+    assert grow == pytest.approx(lam_star - target, rel=0.05)
+    closed = error_pde_operator(gains_u, grid.hx, eps_star, lam_star, lateral)
+    decay = -fitted_rate(closed, phi0, dt, 12.0 / target, 6.0 / target)
+    print(f"{name}: target {target:.5g}/s, closed loop {decay:.5g}/s ({decay / target - 1:+.2%})")
+    assert decay == pytest.approx(target, rel=0.05)

@@ -8,7 +8,12 @@ import pytest
 
 from catchctl.errors import MaterialError
 from catchctl.materials import load_catalogue, resolve_material
-from catchctl.model.material import Mechanics, face_stiffness, theta_from_mechanics
+from catchctl.model.material import (
+    FREE_FACE_LAG,
+    Mechanics,
+    face_stiffness,
+    theta_from_mechanics,
+)
 from catchctl.model.plant import ViscoelasticPlant
 from catchctl.model.templates import SphereTip
 
@@ -117,7 +122,13 @@ def test_user_material_with_theta_or_mechanics(tmp_path):
         "limits = { max_force_n = 20.0, max_depth_mm = 3.0, target_force_n = 8.0 }\n"
     )
     rubber = load_catalogue([g]).get("rubber")
-    assert rubber.theta.gamma == pytest.approx(0.2 / (2 * math.pi))
+    # tan δ = ω τ of a Maxwell element at 1 Hz; the layer's lag is τ less the free face's
+    # share (docs/model.md §5, line 3)
+    tau = 0.2 / (2 * math.pi)
+    assert rubber.mechanics.relaxation_time_s == pytest.approx(tau)
+    assert rubber.theta.gamma == pytest.approx(tau / FREE_FACE_LAG)
+    traction = load_catalogue([g], reading="traction").get("rubber")
+    assert traction.theta.gamma == pytest.approx(tau)  # the superseded mapping: γ = τ
 
 
 @pytest.mark.parametrize(

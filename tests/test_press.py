@@ -59,14 +59,19 @@ def table2_runs(tmp_path_factory):
 
 @pytest.mark.parametrize("name", _table2())
 def test_closed_loop_tracks_force_within_five_percent(name, table2_runs):
+    """FTE below 5 % of the target at 9, 13 and 17 s, as the fingertip measures it and
+    against the plant's true resultant (the ground truth no sensor noise hides), under
+    the library's default reading (the contact layer: the sample relaxes and creeps)."""
     result = table2_runs[name]
     s = result.summary
     assert s["completed"] and s["stop_reason"] is None
+    assert s["metrics_against"] == "measured and ground truth"
     target = s["target_force_n"]
     for row in s["samples"]:
         assert row["available"]
         if row["t_s"] in STEADY:
             assert row["fte_n"] < 0.05 * target, row
+            assert row["fte_true_n"] < 0.05 * target, row
             assert row["cde_dist_mm"] < 1.0, row
 
 
@@ -297,29 +302,42 @@ def test_press_uses_a_calibration_file_and_checks_its_material(tmp_path, catalog
 
     foam = catalogue.get("nano-foam")
     theta = Theta.from_array(foam.theta.as_array() * 1.1)
-    path = tmp_path / "cal.toml"
-    write_calibration(
-        path,
-        CalibrationRecord(
-            material="nano-foam",
-            theta=theta,
-            halfwidth={},
-            trustworthy=False,
-            channel="field",
-            force_source="taxels",
-            estimator="test",
-            identifiability="test",
-            pe={},
-            runs=[],
-            software_version="test",
-            created_utc="2026-12-13T00:00:00Z",
-        ),
-    )
+
+    def calibration(name: str, layer_mm: float | None) -> Path:
+        path = tmp_path / name
+        write_calibration(
+            path,
+            CalibrationRecord(
+                material="nano-foam",
+                theta=theta,
+                halfwidth={},
+                trustworthy=False,
+                channel="field",
+                force_source="taxels",
+                estimator="test",
+                identifiability="test",
+                pe={},
+                runs=[],
+                software_version="test",
+                created_utc="2026-12-13T00:00:00Z",
+                contact_layer_mm=layer_mm,
+            ),
+        )
+        return path
+
+    # the library's default reading is the contact layer: a calibration carries its h
+    path = calibration("cal.toml", 1.1 * foam.contact_layer_mm)
     result = run_press(
         PressConfig(material="foam", calibration=path, duration_s=1.0, out=tmp_path, run_id="c")
     )
     assert result.summary["theta_used"] == pytest.approx(theta.as_dict())
     assert any("not trustworthy" in w for w in result.warnings)
+    # one of the superseded face-traction reading (no h) is refused before anything moves
+    old = calibration("traction.toml", None)
+    refused = CliRunner().invoke(
+        app, ["press", "--material", "foam", "--calibration", str(old), "--out", str(tmp_path)]
+    )
+    assert refused.exit_code == 2 and "calibrated for the traction reading" in refused.output
     wrong = CliRunner().invoke(
         app, ["press", "--material", "glass", "--calibration", str(path), "--out", str(tmp_path)]
     )

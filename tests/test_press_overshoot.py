@@ -83,8 +83,11 @@ def test_a_step_to_the_maximum_force_overshoots_by_at_most_one_frame_of_ramp(
             run_id="at-max",
         )
     )
-    t = np.array([r[0] for r in record])
-    force = np.array([r[1] for r in record])
+    # the press starts from the sample at rest, F(0) = 0: the first frame's window starts
+    # there (a contact-layer sample whose layer relaxes faster than a frame, the glass
+    # tube's γ = 8 ms, reaches the maximum within the first frame period)
+    t = np.array([0.0] + [r[0] for r in record])
+    force = np.array([0.0] + [r[1] for r in record])
     assert t.size > 100 and np.all(np.diff(t) > 0)
     dt = float(np.median(np.diff(t)))
     lag = max(1, round(FRAME_S / dt))
