@@ -205,7 +205,9 @@ def time_each(calls: Sequence[Callable[[], object]]) -> tuple[np.ndarray, list[o
 # -- grids -------------------------------------------------------------------------------
 def benchmark_grids() -> tuple[Theta, dict[str, Grid]]:
     """θ of the material and its default grid and the grid 4× finer."""
-    material = load_catalogue().get(MATERIAL)
+    # the plant without a layer (the numbers in docs/benchmarks.md): its θ is the traction
+    # reading's
+    material = load_catalogue(reading="traction").get(MATERIAL)
     sample = material.sample
     default = sample.grid()
     # 4× the nodes: lateral spacing 2 mm → 2/√2 mm (19 → 27 nodes a side), depth cells ×2.
@@ -631,7 +633,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             step_rows.append(row)
 
     grid = grids["default"]
-    sample = load_catalogue().get(MATERIAL).sample
+    sample = load_catalogue(reading="traction").get(MATERIAL).sample
     mode = AnalyticMode(sample.thickness_mm, sample.width_mm, sample.height_mm, theta, *MODE)
     print("[open loop] catchctl", file=sys.stderr, flush=True)
     open_rows = [openloop_catchctl(grid, theta, mode, repeats)]
@@ -667,7 +669,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "explicit_euler_stable_dt_s": explicit_stable_dt(grid, theta),
             "explicit_euler_stable_dt_by_material_s": {
                 m.name: explicit_stable_dt(m.sample.grid(), m.theta)
-                for m in load_catalogue().materials.values()
+                for m in load_catalogue(reading="traction").materials.values()
             },
             "rows": open_rows,
             "fastest_pypde_at_comparable_error": fastest["solver"] if fastest else None,
