@@ -219,3 +219,21 @@ def test_filter_refuses_bad_arguments():
         AdmittanceFilter(A1, A2, GAINS, 1e-3).step(math.nan)
     with pytest.raises(InputError):
         inner_loop_coefficients(0.0, 1.0, GAINS)
+
+
+def test_a_frozen_step_keeps_the_lag_state_and_the_next_step_integrates_again():
+    """Anti-windup (the press holds it while the depth is rate-limited): a frozen sample
+    leaves the lag state alone, outputs D u + x, and integration resumes after it."""
+    gains = AdmittanceGains(0.2, 0.5)
+    free = AdmittanceFilter(0.05, 0.01, gains, 1e-3, hold="zoh")
+    frozen = AdmittanceFilter(0.05, 0.01, gains, 1e-3, hold="zoh")
+    for u in (1.0, 2.0, 3.0):
+        free.step(u)
+        frozen.step(u)
+    x = frozen.state
+    assert frozen.step_frozen(5.0) == pytest.approx(frozen.feedthrough * 5.0 + x, abs=0)
+    assert frozen.state == x
+    # after the frozen sample the lag integrates the last input as a normal step would
+    free_next, frozen_next = free.step(5.0), frozen.step(5.0)
+    assert frozen.state == pytest.approx(frozen._decay * x + frozen._b_prev * 5.0, rel=1e-15)
+    assert free_next != frozen_next

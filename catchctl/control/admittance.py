@@ -145,3 +145,26 @@ class AdmittanceFilter:
             self._x = self._decay * self._x + self._b_prev * self._u_prev + self._b_new * u
         self._u_prev = u
         return self.feedthrough * u + self._x
+
+    def step_frozen(self, force_error: float) -> float:
+        """The output for this sample without integrating the last interval (anti-windup).
+
+        For a sample where the actuator could not follow the previous output (the depth
+        rate limit): the lag state stays where it was, so the force error of a motion the
+        fingertip is still making is not stored up in it.
+
+        Parameters
+        ----------
+        force_error : float
+            ``F_target − F_measured`` at this sample, N.
+
+        Returns
+        -------
+        float
+            Correction to add to the reference deformation, mm.
+        """
+        u = float(force_error)
+        if not math.isfinite(u):
+            raise InputError(f"admittance filter input must be finite, got {force_error!r}")
+        self._u_prev = u
+        return self.feedthrough * u + self._x

@@ -209,6 +209,7 @@ class PressController:
         # then costs a few face-sized operations per step.
         self._boundary_of_reference = self.planner.project(self.boundary.gains)
         self._measured_force = 0.0
+        self._rate_limited = False
         self._boundary_of_estimate = np.zeros(grid.shape[1:])
 
     @property
@@ -224,6 +225,7 @@ class PressController:
         self.observer.reset()
         self.limiter.reset(0.0)
         self._measured_force = 0.0
+        self._rate_limited = False
         self._boundary_of_estimate = np.zeros(self.grid.shape[1:])
 
     def on_frame(self, t: float, resultant_force_n: float, ee_depth_mm: float) -> None:
@@ -239,7 +241,14 @@ class PressController:
             planned = self.held.step(f_target)
         else:
             planned = self.planner.depth_for_force(f_target)
-        correction = self.admittance.step(f_target - self._measured_force)
+        # conditional integration: while the tip is still travelling at its rate limit the
+        # force error is the motion's, not the model's (winding it up overshot a step to
+        # the maximum force by 5 N on silicone-40a)
+        error = f_target - self._measured_force
+        if self._rate_limited:
+            correction = self.admittance.step_frozen(error)
+        else:
+            correction = self.admittance.step(error)
         d_ref = min(max(planned + correction, 0.0), self.targets.max_depth_mm)
         k, w = self.planner.bracket(d_ref)
         contact = self.planner.contact_at(k, w)
@@ -257,6 +266,7 @@ class PressController:
         d_cmd = d_ref + boundary
         d_cmd = min(max(d_cmd, 0.0), self.targets.max_depth_mm)
         sent = min(self.limiter.step(d_cmd), self.targets.max_depth_mm)
+        self._rate_limited = abs(self.limiter.value - d_cmd) > 1e-12
         return ControlOutput(
             t=t,
             target_force_n=f_target,
