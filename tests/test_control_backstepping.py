@@ -410,3 +410,20 @@ def test_inner_loop_decays_at_the_target_rate_on_the_library_materials(name, cat
     decay = -fitted_rate(closed, phi0, dt, 12.0 / target, 6.0 / target)
     print(f"{name}: target {target:.5g}/s, closed loop {decay:.5g}/s ({decay / target - 1:+.2%})")
     assert decay == pytest.approx(target, rel=0.05)
+
+
+def test_the_kernel_on_the_plants_own_interior_decays_at_eps_mu_plus_lambda1():
+    """Below the face f = 0 (the force enters at the face, under either reading), so the
+    interior error obeys (ε, λ), not the reduction's (ε*, λ*). The (ε*, λ*) kernel turns
+    it into w_t = ε w_xx − λ1 w (docs/control.md §4): decay ε π²/δ² + λ1."""
+    eps, lam, delta, nx = 2.0, 30.0, 1.0, 100
+    gains = AdmittanceGains(8.0, 0.5)
+    eps_star, lam_star = inner_loop_coefficients(eps, lam, gains)
+    hx = delta / nx
+    x = hx * np.arange(1, nx)
+    phi0 = np.sin(1.3 * x) + 0.4 * x**2
+    ctrl = BoundaryController(hx * np.arange(1, nx + 1), delta, eps_star, lam_star)
+    interior = error_pde_operator(ctrl.control(np.eye(nx)), hx, eps, lam)
+    decay = -fitted_rate(interior, phi0, 2e-3, 1.0, 0.5)
+    assert decay == pytest.approx(eps * math.pi**2 / delta**2 + gains.lambda1, rel=0.01)
+    assert decay != pytest.approx(eps_star * math.pi**2 / delta**2, rel=0.05)

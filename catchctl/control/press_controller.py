@@ -95,8 +95,9 @@ def resultant_rate_coefficient(a1: float, theta: Theta, contact_layer_mm: float 
       K/(1 + γ s)``, so ``G P → λ_ref/(λ1 + λ2 s)`` rolls off: ``a2 = γ̂ a1``.
     * contact layer: the layer's force leads the strain, ``P(s) = K∞ (1 + γ_c s)/(1 +
       γ s)`` with the retardation time ``γ_c = γ K0/K∞``; with ``a2 = γ̂ a1`` the loop
-      gain stays ``λ_ref γ_c/λ2`` (1.7–3.3 for the soft samples) up to the frame rate,
-      and the 60 Hz frame hold turns that into a limit cycle against the rate limit.
+      gain stays ``λ_ref γ_c/λ2`` (about 3.3 for the foam, 1.0 for silicone-40a at the
+      press gains) up to the frame rate, and with the 60 Hz frame hold on top that is a
+      limit cycle against the rate limit.
       ``a2 = 0`` keeps ``G(0)`` and makes ``G`` fall as ``1/s``, as ``P⁻¹ λ_ref/(λ1 +
       λ2 s)`` does: the loop gain falls off above ``1/γ`` and crosses 1 near
       ``λ_ref/(λ2 K∞/K0)``, well below the frame rate.
