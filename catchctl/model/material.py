@@ -411,7 +411,18 @@ def theta_from_mechanics(
     a1 = epsilon / shear
     ratio = min(m.relaxed_ratio, _MAX_RATIO)
     lam = -LAYER_RELAXED_SHARE * ratio / gamma
-    theta = Theta(epsilon=epsilon, a1=a1, a2=gamma * a1, lam=lam)
+    try:
+        theta = Theta(epsilon=epsilon, a1=a1, a2=gamma * a1, lam=lam)
+    except MaterialError as exc:
+        # e.g. E = 1e300 MPa: a1 = ε/(E*/2) underflows to 0; name what the user wrote
+        key = "face_stiffness_n_mm3" if m.face_stiffness_n_mm3 is not None else "youngs_modulus_mpa"
+        value = (
+            m.face_stiffness_n_mm3 if m.face_stiffness_n_mm3 is not None else m.youngs_modulus_mpa
+        )
+        raise MaterialError(
+            f"mechanics {key} = {value:g} with relaxation_time_s = {m.relaxation_time_s:g} "
+            f"map to a theta the plant cannot simulate ({exc})"
+        ) from None
     return theta, _layer_thickness(theta, ratio, k_ref, "mechanics")
 
 
