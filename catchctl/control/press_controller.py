@@ -1,6 +1,8 @@
 """The dual-loop press controller (paper Fig. "dual-loop control architecture", model.md §4).
 
-* planner: the quasi-static reference whose force equals the target (from θ̂);
+* planner: the quasi-static reference whose force equals the target (from θ̂); under the
+  contact-layer reading the depth program follows the creep of the held force
+  (:class:`~catchctl.control.planner.HeldForcePlan`);
 * outer loop: the admittance filter G(s) = (a1 + a2 s)/(λ1 + λ2 s) turns the force error
   into a correction of the reference depth (no differentiation, paper eq. f2d);
 * inner loop: the backstepping boundary law sets the face value from the error between
@@ -12,9 +14,12 @@
 
 The admittance coefficients act on the resultant force: the PDE's per-area (a1, a2) are
 mapped through the planner's quasi-static compliance C = dd/dF at the target,
-``a1_res = C·λ_ref``, ``a2_res = γ̂·a1_res`` (``λ_ref = 1/s``), which keeps G's zero at
-the material's Maxwell lag ``−1/γ̂`` and its DC gain ``C·λ_ref/λ1``. Pure numerics: the
-run loop calls :meth:`PressController.on_frame` and :meth:`PressController.step`.
+``a1_res = C·λ_ref`` (``λ_ref = 1/s``), DC gain ``C·λ_ref/λ1``; ``a2_res = γ̂·a1_res``
+under the face-traction reading (G's zero at the Maxwell lag ``−1/γ̂``) and 0 under the
+contact layer, whose force leads its strain (:func:`resultant_rate_coefficient`). The
+admittance does not integrate while the depth is rate-limited (anti-windup). Pure
+numerics: the run loop calls :meth:`PressController.on_frame` and
+:meth:`PressController.step`.
 """
 
 from __future__ import annotations
