@@ -42,9 +42,10 @@ READINGS = ("traction", "contact-layer")
 """How the contact force enters the PDE (docs/model.md §1): the superseded face traction,
 or the contact layer."""
 
-DEFAULT_READING = "traction"
-"""The reading the library and the simulator use until calibrate's identification has
-moved to the contact layer (docs/model.md §8); ``--reading contact-layer`` opts in."""
+DEFAULT_READING = "contact-layer"
+"""The reading the library, the simulator and the controller use (docs/model.md §1): the
+contact layer, which relaxes and creeps as a standard linear solid. ``reading="traction"``
+(``--reading traction``) still selects the superseded face-traction reading."""
 
 REFERENCE_CONTACT_RADIUS_MM = 4.0
 """Contact radius at which a material given by θ alone relaxes to its default ratio, mm;
@@ -410,7 +411,18 @@ def theta_from_mechanics(
     a1 = epsilon / shear
     ratio = min(m.relaxed_ratio, _MAX_RATIO)
     lam = -LAYER_RELAXED_SHARE * ratio / gamma
-    theta = Theta(epsilon=epsilon, a1=a1, a2=gamma * a1, lam=lam)
+    try:
+        theta = Theta(epsilon=epsilon, a1=a1, a2=gamma * a1, lam=lam)
+    except MaterialError as exc:
+        # e.g. E = 1e300 MPa: a1 = ε/(E*/2) underflows to 0; name what the user wrote
+        key = "face_stiffness_n_mm3" if m.face_stiffness_n_mm3 is not None else "youngs_modulus_mpa"
+        value = (
+            m.face_stiffness_n_mm3 if m.face_stiffness_n_mm3 is not None else m.youngs_modulus_mpa
+        )
+        raise MaterialError(
+            f"mechanics {key} = {value:g} with relaxation_time_s = {m.relaxation_time_s:g} "
+            f"map to a theta the plant cannot simulate ({exc})"
+        ) from None
     return theta, _layer_thickness(theta, ratio, k_ref, "mechanics")
 
 
