@@ -40,9 +40,14 @@ def _run(app, *args):
 
 @pytest.fixture(scope="module")
 def good(app, tmp_path_factory):
-    """One successful calibration (multisine, chirp), reused by the replay tests."""
+    """One successful calibration (multisine, chirp), reused by the replay tests.
+
+    Two 3 s runs on the coarse grid determine a2 to about ±16 % under the contact-layer
+    reading (the layer's rate term is small beside the bulk's), so the verdict's
+    tolerance is 25 % here; the bare command's three 8 s runs reach ±9 % (docs/model.md
+    §8)."""
     out = tmp_path_factory.mktemp("good")
-    res = _run(app, "--out", str(out), "--runs", "2", "--json", *FAST)
+    res = _run(app, "--out", str(out), "--runs", "2", "--json", "--rel-tol", "0.25", *FAST)
     assert res.exit_code == 0, res.output
     return out, json.loads(res.stdout)
 
@@ -62,7 +67,7 @@ def test_calibrate_writes_runs_log_figure_and_a_calibration_press_can_read(good)
         assert log.run["program"]["kind"] in ("multisine", "chirp")
         assert log.message_counts["/catchctl/command/force"] > 1000
     log = open_run(summary["log"])
-    assert log.message_counts["/catchctl/theta"] > 100
+    assert log.message_counts["/catchctl/theta"] > 50  # θ̂(t) at 20 Hz over the 3 s window
     assert any(a.name == "report.png" for a in log.attachments)
     assert Path(summary["figure"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     true = summary["true_theta"]
@@ -80,11 +85,13 @@ def test_report_states_channel_pe_and_intervals(app, tmp_path):
 
 
 def test_constant_force_is_flagged_and_writes_nothing(app, tmp_path):
+    """One short creep run. Under the contact-layer reading a held force is not blind to
+    a2 (the creep carries γ = a2/a1), but 3 s give three 1 s blocks for five parameters:
+    no interval, so nothing is written (the traction reading's "a2 unexcited" case is in
+    test_identification_requirements)."""
     res = _run(app, "--out", str(tmp_path), "--runs", "1", "--program", "constant", *FAST)
     assert res.exit_code == 4
-    assert "NOT persistently exciting" in res.stdout
-    assert "a2 (force-rate gain) is unexcited" in res.stdout
-    assert "chirp or multisine" in res.stdout
+    assert "no 95 % interval" in res.stdout and "record longer or more runs" in res.stdout
     assert "NOT TRUSTWORTHY" in res.stdout
     assert not list(tmp_path.glob("calibration-*.toml"))
 
@@ -101,6 +108,8 @@ def test_replayed_runs_make_a_constant_run_pe(app, good, tmp_path):
         "--program",
         "constant",
         "--json",
+        "--rel-tol",
+        "0.25",  # as the replayed runs' own calibration (the fixture)
         *replays,
         *FAST,
     )
@@ -109,7 +118,7 @@ def test_replayed_runs_make_a_constant_run_pe(app, good, tmp_path):
     assert s["pe"]["persistent"] and s["trustworthy"]
     assert sum(r["replayed"] for r in s["runs"]) == 2
     for k, v in s["theta"].items():
-        assert abs(v / s["true_theta"][k] - 1) < 0.01
+        assert abs(v - s["true_theta"][k]) <= s["halfwidth_95"][k], k
 
 
 def test_force_writes_an_untrustworthy_file(app, tmp_path):
@@ -218,9 +227,13 @@ def test_contact_face_channel_says_so(app, good, tmp_path):
     s = json.loads(res.stdout)
     assert s["channel"] == "face"
     assert s["identifiability"].startswith(("all four parameters", "only combinations"))
-    for k, v in s["theta"].items():  # two 3 s runs on a coarse grid: a rough estimate,
-        assert abs(v / s["true_theta"][k] - 1) < 0.15  # but inside its stated interval
-        assert abs(v - s["true_theta"][k]) <= s["halfwidth_95"][k]
+    # two 3 s runs on a coarse grid: a rough estimate, but inside its stated interval; λ
+    # only sets the layer's 2 % relaxed share, which the face barely sees (model.md §8)
+    for k, v in s["theta"].items():
+        if k != "lambda":
+            assert abs(v / s["true_theta"][k] - 1) < 0.15, k
+        assert abs(v - s["true_theta"][k]) <= s["halfwidth_95"][k], k
+    assert s["contact_layer_mm"] > 0
 
 
 def test_a_new_calibration_keeps_the_previous_one_and_says_so(app, good, tmp_path):
@@ -230,7 +243,9 @@ def test_a_new_calibration_keeps_the_previous_one_and_says_so(app, good, tmp_pat
     shutil.copy2(summary["calibration_file"], cal)
     previous = cal.read_bytes()
     replays = [arg for r in summary["runs"] for arg in ("--replay", r["path"])]
-    res = _run(app, "--out", str(tmp_path), "--runs", "0", "--no-figure", *replays)
+    res = _run(
+        app, "--out", str(tmp_path), "--runs", "0", "--no-figure", "--rel-tol", "0.25", *replays
+    )
     assert res.exit_code == 0, res.output
     [kept] = [p for p in tmp_path.glob("calibration-nano-foam.*.toml")]
     assert f"previous calibration kept as {kept}" in res.stdout

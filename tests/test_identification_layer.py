@@ -7,7 +7,6 @@ finite-difference Jacobian, and the face-traction row the layer's row must reduc
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import numpy as np
@@ -69,18 +68,6 @@ def test_face_row_without_layer_is_the_face_traction_row():
     c, _ = face_coefficients(np.array([eps, a1, 0.0, lam, 0.0]), 1.25)
     # basis (f, f_t, φ_t, Δφ, φ, φ_tt, Δφ_t); residual cᵀb = a1 f − φ_t + εΔφ + λφ
     np.testing.assert_allclose(c, [a1, 0.0, -1.0, eps, lam, 0.0, 0.0])
-
-
-@pytest.mark.parametrize("name", LAYERED.names())
-def test_noise_free_full_field_recovers_theta_and_layer_within_one_percent(name):
-    """As the traction reading's requirement: PE excitation, the field's own traction,
-    sampled at 1 kHz (a 60 Hz camera cannot follow the metals' 2 ms creep)."""
-    mat, runs = _runs(name, ("multisine", "chirp"), 1.5, 1000.0)
-    ident = identify(runs, mat, "field", "field")
-    err = ident.theta / mat.theta.as_array() - 1
-    assert np.all(np.abs(err) < 0.01), err
-    assert abs(ident.layer_mm / mat.contact_layer_mm - 1) < 0.01
-    assert ident.pe.persistent
 
 
 def test_taxel_forces_foam_within_5_percent_and_intervals_cover():
@@ -152,47 +139,6 @@ def test_compact_traction_recovers_a_compact_contact_exactly():
     est = compact_traction(forces, weights, grid)
     assert np.abs(est - true).max() < 0.05 * true.max()
     assert not compact_traction(np.zeros_like(forces), weights, grid).any()
-
-
-# slow: three face fits with their bootstraps (~25 s of CPU); the default tier keeps the
-# copy's convergence and the reconstruction, and test_calibrate_cli's face channel
-@pytest.mark.slow
-def test_contact_face_foam_intervals_cover_the_truth():
-    """The contact face alone (taxel forces and compressions with noise) on the coarse
-    grid: θ and h inside their 95 % intervals, h reported."""
-    from catchctl.sensing.sensor_model import SensorModel
-
-    mat, clean = _runs("nano-foam", ("multisine", "chirp", "step"), 4.0, 60.0)
-    runs = []
-    for i, run in enumerate(clean):
-        rng = np.random.default_rng(1000 + i)
-        sensor = SensorModel(
-            run.layout,
-            run.grid,
-            noise_n=0.01,
-            quantum_n=0.01,
-            displacement_noise_mm=0.002,
-            rate_hz=60.0,
-            field_channel=True,
-        )
-        frames = [
-            sensor.sample(
-                f.t,
-                f.seq,
-                f.field_phi[-1],
-                f.field_force,
-                f.ee_depth,
-                field_phi=f.field_phi,
-                rng=rng,
-            )
-            for f in run.frames
-        ]
-        runs.append(dataclasses.replace(run, frames=frames))
-    ident = identify(runs, mat, "face")
-    true = mat.theta.as_array()
-    assert ident.layer_mm is not None
-    assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
-    assert abs(ident.layer_mm - mat.contact_layer_mm) <= ident.layer_halfwidth
 
 
 @pytest.mark.parametrize("order", [1.0, 1.5, 2.0])

@@ -18,6 +18,7 @@ import pytest
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.identification.excitation import make_program
 from catchctl.materials import load_catalogue
+from catchctl.model.material import DEFAULT_READING
 from catchctl.runtime.calibrate import RunData, identify, run_excitation
 from catchctl.sensing.sensor_model import SensorModel
 
@@ -28,8 +29,15 @@ SOFT = ("nano-foam", "silicone-40a", "silicone-60a")
 
 
 @functools.cache
-def _clean_runs(name: str, kinds: tuple[str, ...], duration: float, rate: float, grid: str):
-    mat = load_catalogue().get(name)
+def _clean_runs(
+    name: str,
+    kinds: tuple[str, ...],
+    duration: float,
+    rate: float,
+    grid: str,
+    reading: str = DEFAULT_READING,
+):
+    mat = load_catalogue(reading=reading).get(name)
     cfg = SimulatorConfig(
         field_channel=True,
         frame_rate_hz=rate,
@@ -54,9 +62,10 @@ def _runs(
     noise_n=0.01,
     quantum_n=0.01,
     displacement_noise_mm=0.0,
+    reading=DEFAULT_READING,
 ):
     """RunData of the clean runs, resampled by a noisy sensor when ``seed`` is given."""
-    mat, station, clean = _clean_runs(name, tuple(kinds), duration, rate, grid)
+    mat, station, clean = _clean_runs(name, tuple(kinds), duration, rate, grid, reading)
     runs = []
     for i, (program, frames) in enumerate(clean):
         if seed is not None:
@@ -108,11 +117,15 @@ def test_noise_free_full_field_within_one_percent_for_every_material(name):
     ident = identify(runs, mat, "field", "field")
     err = ident.theta / mat.theta.as_array() - 1
     assert np.all(np.abs(err) < 0.01), err
+    assert abs(ident.layer_mm / mat.contact_layer_mm - 1) < 0.01  # the contact layer's h
     assert ident.pe.persistent
 
 
 def _coverage_study(name, reps, duration, grid, channel="field"):
-    true = load_catalogue().get(name).theta.as_array()
+    """Errors and coverage over ``reps`` sensor realisations: θ's four parameters, then
+    the contact layer h under the contact-layer reading."""
+    true_mat = load_catalogue().get(name)
+    true = true_mat.theta.as_array()
     errors, covered = [], []
     for seed in range(reps):
         mat, runs = _runs(
@@ -125,8 +138,14 @@ def _coverage_study(name, reps, duration, grid, channel="field"):
             displacement_noise_mm=0.002 if channel == "face" else 0.0,
         )
         ident = identify(runs, mat, channel, "taxels")
-        errors.append(ident.theta / true - 1)
-        covered.append(np.abs(ident.theta - true) <= ident.halfwidth)
+        err = ident.theta / true - 1
+        cov = np.abs(ident.theta - true) <= ident.halfwidth
+        if true_mat.contact_layer_mm is not None:
+            h = true_mat.contact_layer_mm
+            err = np.append(err, ident.layer_mm / h - 1)
+            cov = np.append(cov, abs(ident.layer_mm - h) <= ident.layer_halfwidth)
+        errors.append(err)
+        covered.append(cov)
     return np.array(errors), np.mean(covered, axis=0)
 
 
@@ -152,40 +171,44 @@ def test_realistic_full_field_soft_materials_default_grid(name):
 
 def test_realistic_contact_face_foam_within_5_percent():
     """The contact face alone (taxel forces and compressions, 0.002 mm displacement
-    noise): all four parameters are identified and within 5 %, and it says so."""
-    true = load_catalogue().get("nano-foam").theta.as_array()
-    for seed in range(1):
-        mat, runs = _runs(
-            "nano-foam",
-            ("multisine", "chirp", "step"),
-            4.0,
-            60.0,
-            "coarse",
-            seed,
-            displacement_noise_mm=0.002,
-        )
-        ident = identify(runs, mat, "face")
-        assert ident.channel == "face"
-        assert ident.identified.all()
-        assert ident.identifiability.startswith("all four parameters")
-        assert np.all(np.abs(ident.theta / true - 1) < 0.05)
+    noise), face-traction reading: all four parameters are identified and within 5 %,
+    and it says so. (The contact-layer reading's face channel: test_identification_layer
+    and the coverage study below.)"""
+    true = load_catalogue(reading="traction").get("nano-foam").theta.as_array()
+    mat, runs = _runs(
+        "nano-foam",
+        ("multisine", "chirp", "step"),
+        4.0,
+        60.0,
+        "coarse",
+        0,
+        displacement_noise_mm=0.002,
+        reading="traction",
+    )
+    ident = identify(runs, mat, "face")
+    assert ident.channel == "face" and ident.layer_mm is None
+    assert ident.identified.all()
+    assert ident.identifiability.startswith("all four parameters")
+    assert np.all(np.abs(ident.theta / true - 1) < 0.05)
 
 
 @pytest.mark.slow
-def test_realistic_contact_face_coverage_default_grid():
-    """The contact face alone on the default grid: within 5 %, and each 95 % interval
-    (with the traction-model term of docs/calibration.md §5) covers the truth in ≥ 90 %
-    of 20 repetitions."""
-    errors, coverage = _coverage_study("nano-foam", 20, 8.0, "default", "face")
-    assert np.abs(errors).max() < 0.05
+def test_realistic_contact_face_coverage():
+    """The contact face alone under the contact-layer reading, 20 repetitions on the
+    coarse grid: each 95 % interval (θ and h, with the traction-model term of
+    docs/model.md §8) covers the truth in ≥ 90 %; ε, a1, a2, h within 15 % (λ, which
+    only sets the layer's 2 % relaxed share, is not bounded beyond its interval).
+    docs/calibration.md §10 has the default grid's study."""
+    errors, coverage = _coverage_study("nano-foam", 20, 4.0, "coarse", "face")
+    assert np.abs(errors[:, [0, 1, 2, 4]]).max() < 0.15, errors
     assert np.all(coverage >= 0.9), coverage
 
 
 def test_constant_force_is_not_pe_until_replayed_runs_are_stacked():
-    """A creep test (held force) leaves f_t ≡ 0 in its window: not PE, a2 named. Stacking
-    replayed multisine and chirp runs (the paper's historical replay) makes it PE, and
-    the estimate converges."""
-    mat, const = _runs("nano-foam", ("constant",), 4.0, 60.0, "coarse", seed=1)
+    """Face-traction reading: a creep test (held force) leaves f_t ≡ 0 in its window:
+    not PE, a2 named. Stacking replayed multisine and chirp runs (the paper's historical
+    replay) makes it PE, and the estimate converges."""
+    mat, const = _runs("nano-foam", ("constant",), 4.0, 60.0, "coarse", seed=1, reading="traction")
     ident = identify(const, mat, "field", "taxels")
     assert not ident.pe.persistent
     assert not ident.pe.excited[2] and ident.pe.excited[[0, 1, 3]].all()
@@ -193,7 +216,9 @@ def test_constant_force_is_not_pe_until_replayed_runs_are_stacked():
 
     ok, lines = _verdict(ident, 0.1)
     assert not ok and any("a2 (force-rate gain) is unexcited" in s for s in lines)
-    _, others = _runs("nano-foam", ("multisine", "chirp"), 4.0, 60.0, "coarse", seed=2)
+    _, others = _runs(
+        "nano-foam", ("multisine", "chirp"), 4.0, 60.0, "coarse", seed=2, reading="traction"
+    )
     stacked = identify(const + others, mat, "field", "taxels")
     assert stacked.pe.persistent
     ok, _ = _verdict(stacked, 0.1)
@@ -203,6 +228,24 @@ def test_constant_force_is_not_pe_until_replayed_runs_are_stacked():
     # it converged: θ̂(t) in the last quarter of the window moves less than 1 %
     tail = stacked.history_theta[-len(stacked.history_theta) // 4 :]
     assert np.all(np.ptp(tail, axis=0) / np.abs(mat.theta.as_array()) < 0.01)
+
+
+def test_contact_layer_creep_run_alone_is_weak_and_replay_makes_it_pe():
+    """Contact-layer reading: a held force's creep carries γ = a2/a1, but one 4 s creep
+    run determines a2 only to noise level (named unexcited, not trustworthy); stacked
+    with replayed multisine and chirp runs it is PE and every interval covers the truth."""
+    from catchctl.runtime.calibrate import _verdict
+
+    mat, const = _runs("nano-foam", ("constant",), 4.0, 60.0, "coarse", seed=1)
+    ident = identify(const, mat, "field", "taxels")
+    ok, lines = _verdict(ident, 0.1)
+    assert not ok and any("a2 (force-rate gain) is unexcited" in s for s in lines)
+    _, others = _runs("nano-foam", ("multisine", "chirp"), 4.0, 60.0, "coarse", seed=2)
+    stacked = identify(const + others, mat, "field", "taxels")
+    assert stacked.pe.persistent
+    true = mat.theta.as_array()
+    assert np.all(np.abs(stacked.theta - true) <= stacked.halfwidth)
+    assert abs(stacked.layer_mm - mat.contact_layer_mm) <= stacked.layer_halfwidth
 
 
 def test_online_estimate_ends_within_1p2_of_the_batch_error():

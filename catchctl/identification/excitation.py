@@ -173,11 +173,15 @@ class ExcitationProgram:
 def default_band(material: Material, frame_rate_hz: float) -> tuple[float, float]:
     """A frequency band that excites the material's dynamics and that the frames resolve.
 
-    The top is five times the material's creep corner ``1/(2π τ_c)`` (``τ_c = −1/λ``),
-    at least 2 Hz, and at most a fifteenth of the frame rate (so the first-order hold
-    resolves it); the bottom is a thirtieth of the top, at least 0.1 Hz.
+    The top is five times the material's creep corner ``1/(2π τ_c)``, at least 2 Hz, and
+    at most a fifteenth of the frame rate (so the first-order hold resolves it); the
+    bottom is a thirtieth of the top, at least 0.1 Hz. ``τ_c`` is the time of the
+    material's viscous path: the contact layer's ``γ = a2/a1`` under the contact-layer
+    reading, ``−1/λ`` under the face-traction reading (docs/model.md §1).
     """
-    corner = -material.theta.lam / (2 * math.pi)
+    th = material.theta
+    tau_c = th.a2 / th.a1 if material.contact_layer_mm is not None else -1.0 / th.lam
+    corner = 1.0 / (2 * math.pi * tau_c)
     top = min(frame_rate_hz / 15.0, max(2.0, 5.0 * corner))
     return (max(0.1, top / 30.0), top)
 

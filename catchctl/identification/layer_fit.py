@@ -58,6 +58,7 @@ __all__ = [
     "LayerStep",
     "face_coefficients",
     "fit_layer",
+    "fit_layer_sums",
 ]
 
 LAYER_PARAMS = ("epsilon", "a1", "a2", "lambda", "contact_layer_mm")
@@ -244,6 +245,9 @@ class LayerFit:
         Gauss–Newton information ``Σ_g w_g Jᵀ(G − N)J`` at θ̂.
     singular_values : ndarray, shape (5,)
         Of the column-scaled information's square root: the local identifiability.
+    step_covariance : ndarray, shape (5, 5)
+        The sandwich with every sample interval as its own block (too narrow where the
+        residuals are correlated; the fallback when there are too few time blocks).
     """
 
     theta: np.ndarray
@@ -255,6 +259,7 @@ class LayerFit:
     residual_rms: np.ndarray
     information: np.ndarray
     singular_values: np.ndarray
+    step_covariance: np.ndarray
 
     @property
     def stderr(self) -> np.ndarray:
@@ -321,10 +326,40 @@ def fit_layer(
     """
     if not steps:
         raise CalibrationError("no frames to fit")
-    inner = sum(s.inner for s in steps)
-    face = sum(s.face for s in steps)
-    noise = sum(s.noise for s in steps)
-    rows = sum(s.rows for s in steps)
+    return _fit(
+        sum(s.inner for s in steps),
+        sum(s.face for s in steps),
+        sum(s.noise for s in steps),
+        sum(s.rows for s in steps),
+        hx,
+        theta0,
+        steps if covariance else None,
+        block_s,
+    )
+
+
+def fit_layer_sums(sums: LayerStep, hx: float, theta0: np.ndarray | None = None) -> np.ndarray:
+    """θ̂ = (ε, a1, a2, λ, h) from running sums (a :class:`LayerStep` holding the totals so
+    far), without a covariance: the online estimate θ̂(t).
+
+    Raises
+    ------
+    CalibrationError
+        No excitation of the interior rows yet.
+    """
+    return _fit(sums.inner, sums.face, sums.noise, sums.rows, hx, theta0, None, 1.0).theta
+
+
+def _fit(
+    inner: np.ndarray,
+    face: np.ndarray,
+    noise: np.ndarray,
+    rows: np.ndarray,
+    hx: float,
+    theta0: np.ndarray | None,
+    steps: Sequence[LayerStep] | None,
+    block_s: float,
+) -> LayerFit:
     face_corr = face.copy()
     face_corr[:2, :2] -= noise
     theta = _start(inner, face_corr, hx) if theta0 is None else np.asarray(theta0, float)
@@ -357,8 +392,10 @@ def fit_layer(
     cov = np.full((_P, _P), np.nan)
     half = np.full(_P, np.nan)
     n_blocks, dof = 0, 0
-    if covariance:
+    step_cov = np.full((_P, _P), np.nan)
+    if steps is not None:
         sums: dict[tuple[int, int], np.ndarray] = {}
+        step_meat = np.zeros((_P, _P))
         for s in steps:
             key = (s.block, int(s.t // block_s))
             gb_face = s.face.copy()
@@ -366,15 +403,18 @@ def fit_layer(
             score = weights[0] * j_in.T @ (s.inner @ c_in)
             score = score + weights[1] * j_face.T @ (gb_face @ c_face)
             sums[key] = sums.get(key, 0.0) + score
+            step_meat += np.outer(score, score)
         n_blocks = len(sums)
         dof = n_blocks - _P
+        inv = np.linalg.pinv(info)
+        if len(steps) > _P:
+            step_cov = inv @ (step_meat * len(steps) / (len(steps) - _P)) @ inv
         if dof > 0:
             meat = sum(np.outer(v, v) for v in sums.values()) * n_blocks / dof
-            inv = np.linalg.pinv(info)
             cov = inv @ meat @ inv
             half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov), 0.0))
     rms = np.sqrt(np.maximum(rss / np.maximum(rows, 1e-300), 0.0))
-    return LayerFit(theta, cov, half, dof, n_blocks, weights, rms, info, sv)
+    return LayerFit(theta, cov, half, dof, n_blocks, weights, rms, info, sv, step_cov)
 
 
 def _gauss_newton(

@@ -69,7 +69,13 @@ from catchctl.identification.face_only import (
     reconstruction_bias,
     traction_inverse,
 )
-from catchctl.identification.layer_fit import LayerFit, LayerRowBlock, LayerStep, fit_layer
+from catchctl.identification.layer_fit import (
+    LayerFit,
+    LayerRowBlock,
+    LayerStep,
+    fit_layer,
+    fit_layer_sums,
+)
 from catchctl.identification.observer import (
     DEFAULT_FILTER_RATE,
     AdaptiveObserver,
@@ -331,7 +337,13 @@ class CalibrationResult:
                 + ", ".join(f"{s:.3g}" for s in f.singular_values)
                 + f"; condition {f.condition:.3g}"
             )
-        label = "θ̂ (batch LS)" if ident.channel == "field" else "θ̂ (face fit)"
+        label = (
+            "θ̂ (face fit)"
+            if ident.channel == "face"
+            else "θ̂ (GN fit)"
+            if ident.layer is not None
+            else "θ̂ (batch LS)"
+        )
         head = f"{'':<8}{label:>14} {'± 95 %':>11} {'rel':>7}"
         if ident.theta_online is not None:
             head += f" {'θ̂ online':>12}"
@@ -858,7 +870,19 @@ def _identify_field(
     )
 
 
-_ONLINE_EVERY_S = 0.25
+_ONLINE_EVERY_S = 0.05
+
+
+def _add_steps(a: LayerStep, b: LayerStep) -> LayerStep:
+    return LayerStep(
+        a.block,
+        b.t,
+        a.dt + b.dt,
+        a.inner + b.inner,
+        a.face + b.face,
+        a.noise + b.noise,
+        a.rows + b.rows,
+    )
 
 
 def _field_samples(
@@ -899,17 +923,21 @@ def _layer_full_field(
     hist_t: list[float] = []
     hist: list[np.ndarray] = []
     theta: np.ndarray | None = None
+    total: LayerStep | None = None
     next_t = _ONLINE_EVERY_S
     k_max = max(len(w) for w in windows)
     for k in range(1, k_max):
         for b, w in enumerate(windows):
             if k < len(w):
-                steps.append(blocks[b].advance(w[k].t - w[0].t, samples[b][k]))
+                step = blocks[b].advance(w[k].t - w[0].t, samples[b][k])
+                steps.append(step)
+                if online:
+                    total = step if total is None else _add_steps(total, step)
         now = max(blk.elapsed for blk in blocks)
-        if online and now >= next_t:
+        if online and total is not None and now >= next_t - 1e-9:
             next_t += _ONLINE_EVERY_S
             try:
-                theta = fit_layer(steps, grid.hx, block_s, theta, covariance=False).theta
+                theta = fit_layer_sums(total, grid.hx, theta)
             except (CalibrationError, np.linalg.LinAlgError, ValueError):
                 continue  # not excited yet
             hist_t.append(now)
@@ -949,7 +977,22 @@ def _identify_field_layer(
     info = fit.information
     schur = info[:4, :4] - np.outer(info[:4, 4], info[4, :4]) / max(info[4, 4], 1e-300)
     duration = max(r.window_frames()[-1].t - r.window_frames()[0].t for r in runs)
-    pe = pe_report(schur, None, duration_s=duration, alive=np.ones(4, dtype=bool))
+    # a parameter counts as excited when the data determine it: its t-statistic squared
+    # (θ̂/se)² plays the column SNR of the linear rows (persistence.DEFAULT_MIN_SNR); se
+    # from the block sandwich, or per sample interval when there are too few blocks
+    var = np.diag(fit.covariance)[:4]
+    # per-interval blocks ignore the filter's memory (~order/L′ s): inflate by the
+    # intervals in one memory length, the effective count of correlated samples
+    frames_per_s = max(len(r.window_frames()) for r in runs) / max(
+        max(r.window_frames()[-1].t - r.window_frames()[0].t for r in runs), 1e-9
+    )
+    memory = max(2.0 / filter_rate * frames_per_s, 1.0)
+    var = np.where(np.isfinite(var), var, memory * np.diag(fit.step_covariance)[:4])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = np.where(var > 0, fit.theta[:4] ** 2 / var, np.inf)
+    snr = np.where(np.isfinite(snr) | (var > 0), snr, 0.0)
+    noise_gram = np.diag(np.diag(schur) / np.where(snr > 0, snr, 1e-300))
+    pe = pe_report(schur, noise_gram, duration_s=duration, alive=np.ones(4, dtype=bool))
     src = "taxels" if force_source == "taxels" else "field"
     notes = []
     if src == "taxels":
@@ -1133,7 +1176,21 @@ def _verdict(ident: Identification, rel_tol: float) -> tuple[bool, list[str]]:
         ident.theta != 0, ident.halfwidth / np.maximum(np.abs(ident.theta), 1e-300), np.inf
     )
     wide = [PARAM_NAMES[i] for i in range(4) if not rel[i] <= rel_tol]
-    if wide and ok:
+    blocks = (
+        ident.layer.n_blocks
+        if ident.layer is not None
+        else ident.batch.n_blocks
+        if ident.batch is not None
+        else None
+    )
+    if ok and blocks is not None and not np.all(np.isfinite(ident.halfwidth)):
+        ok = False
+        n_par = 5 if ident.layer is not None else 4
+        lines.append(
+            f"no 95 % interval: the block-sandwich covariance needs more time blocks than "
+            f"parameters ({blocks} blocks for {n_par}); record longer or more runs"
+        )
+    elif wide and ok:
         ok = False
         lines.append(
             f"θ̂ is not determined to {rel_tol:.0%}: the 95 % interval of "
