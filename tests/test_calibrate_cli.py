@@ -251,3 +251,30 @@ def test_a_new_calibration_keeps_the_previous_one_and_says_so(app, good, tmp_pat
     assert f"previous calibration kept as {kept}" in res.stdout
     assert kept.read_bytes() == previous
     assert cal.read_bytes() != previous and read_calibration(cal).trustworthy
+
+
+def test_an_unknown_fingertip_is_one_line_and_exit_2(app, tmp_path):
+    res = _run(app, "--out", str(tmp_path), "--fingertip", "no-such-tip", *FAST)
+    assert res.exit_code == 2
+    assert "unknown fingertip preset 'no-such-tip'" in res.output
+    assert not list(tmp_path.iterdir())
+
+
+def test_the_sensor_effects_the_estimator_does_not_model_are_named():
+    from catchctl.runtime.calibrate import _unmodelled_sensor_effects
+    from catchctl.sensing.presets import load_fingertip
+
+    assert _unmodelled_sensor_effects(load_fingertip("white-noise")) == []
+    assert _unmodelled_sensor_effects(load_fingertip("ideal")) == []
+    named = " ".join(_unmodelled_sensor_effects(load_fingertip("px6ax-realistic")))
+    for what in ("skin creep", "latency", "crosstalk", "drift"):
+        assert what in named
+
+
+def test_a_realistic_fingertip_is_not_trustworthy_and_says_why(app, tmp_path):
+    """Skin creep, latency, crosstalk and drift bias θ̂ beyond its intervals (measured on
+    nano-foam's default calibration: a1 +2.7 % against ±1.4 %): nothing is written."""
+    res = _run(app, "--out", str(tmp_path), "--fingertip", "px6ax-realistic", *FAST)
+    assert res.exit_code == 4
+    assert "the fingertip (px6ax-realistic) has skin creep" in res.stdout
+    assert not list(tmp_path.glob("calibration-*.toml"))

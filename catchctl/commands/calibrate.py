@@ -116,6 +116,15 @@ def calibrate_cmd(
             help="Seed of the simulated noise and the steps (0 to 4294967295).", metavar="N"
         ),
     ] = 0,
+    fingertip: Annotated[
+        str | None,
+        typer.Option(
+            "--fingertip",
+            help="Simulated fingertip: a preset's name or its TOML file (replaces --noise-n "
+            "and --displacement-noise; default: that idealised sensor).",
+            metavar="PRESET",
+        ),
+    ] = None,
     rel_tol: Annotated[
         float,
         typer.Option(
@@ -196,6 +205,7 @@ def calibrate_cmd(
         progress=True,
         material_files=tuple(material_file or ()),
         command_line=tuple(sys.argv),
+        fingertip=fingertip,
     )
     with terminate_like_interrupt():
         result = calibrate(cfg)

@@ -68,7 +68,7 @@ _MAX_WEIGHT_ITERATIONS = 20
 _WEIGHT_RATIO_FLOOR = 1e-8
 _RELATIVE_NOISE_FLOOR = 1e-12
 _SIGNS = np.array([1.0, 1.0, 1.0, -1.0, 1.0])
-_LOG_LIMIT = 700.0
+_LOG_BOX = math.log(1e6)
 
 
 @dataclass
@@ -196,7 +196,7 @@ def face_coefficients(theta5: np.ndarray, hx: float) -> tuple[np.ndarray, np.nda
     c : ndarray, shape (7,)
     jac : ndarray, shape (7, 5)
     """
-    eps, a1, a2, lam, h = (float(v) for v in theta5)
+    eps, a1, a2, lam, h = (np.float64(v) for v in theta5)
     g = a2 / a1
     eta = 2.0 * h / hx
     c = np.array([a1, a2, -(1.0 + eta) + g * lam, eps, lam * (1.0 + eta), -g, g * eps])
@@ -426,9 +426,12 @@ def _gauss_newton(
     keeps the fit off ``c = 0``, where the face rows alone vanish.
     """
     sw = np.sqrt(weights)
+    x0 = np.log(_SIGNS * theta)
 
     def params(x: np.ndarray) -> np.ndarray:
-        return _SIGNS * np.exp(np.clip(x, -_LOG_LIMIT, _LOG_LIMIT))
+        # within six decades of the linear start: beyond it the rows carry no information
+        # and the parameters' products would overflow
+        return _SIGNS * np.exp(np.clip(x, x0 - _LOG_BOX, x0 + _LOG_BOX))
 
     def residual(x: np.ndarray) -> np.ndarray:
         th = params(x)
@@ -445,16 +448,19 @@ def _gauss_newton(
         j_face = r_face @ face_coefficients(th, hx)[1]
         return np.vstack([sw[0] * j_in, sw[1] * j_face]) * th[None, :]
 
-    sol = least_squares(
-        residual,
-        np.log(_SIGNS * theta),
-        jac=jacobian,
-        method="lm",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
-        max_nfev=400,
-    )
+    with np.errstate(over="ignore", invalid="ignore"):
+        sol = least_squares(
+            residual,
+            x0,
+            jac=jacobian,
+            method="lm",
+            xtol=1e-15,
+            ftol=1e-15,
+            gtol=1e-15,
+            max_nfev=400,
+        )
+    if not np.all(np.isfinite(sol.fun)):
+        raise CalibrationError("the contact-layer fit diverged: the rows do not determine θ")
     return params(sol.x)
 
 

@@ -200,6 +200,9 @@ class CalibrateConfig:
     depth_cells: int | None = None
     material_files: tuple[Path, ...] = ()
     command_line: tuple[str, ...] = ()
+    fingertip: str | None = None
+    """A fingertip preset (name or TOML) for the simulator; None: the idealised sensor of
+    ``noise_n``, ``quantum_n`` and ``displacement_noise_mm``."""
 
 
 @dataclass
@@ -1165,6 +1168,22 @@ def _identify_face(
     )
 
 
+def _unmodelled_sensor_effects(tip: Any) -> list[str]:
+    """The fingertip's effects that the regression rows and the face fit do not model."""
+    out = []
+    if tip.creep_fraction > 0:
+        out.append(
+            f"skin creep ({tip.creep_fraction:.0%} of its response over {tip.creep_tau_s:g} s)"
+        )
+    if tip.latency_s > 0:
+        out.append(f"a latency of {tip.latency_s * 1e3:g} ms")
+    if tip.crosstalk > 0:
+        out.append(f"crosstalk to the neighbours ({tip.crosstalk:.0%})")
+    if tip.drift_n_per_sqrt_s > 0:
+        out.append(f"baseline drift ({tip.drift_n_per_sqrt_s:g} N/√s)")
+    return out
+
+
 def _verdict(ident: Identification, rel_tol: float) -> tuple[bool, list[str]]:
     lines: list[str] = []
     ok = True
@@ -1358,6 +1377,11 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
         else (Path(cfg.out) / f"calibration-{material.name}.toml")
     )
     _check_outputs(cfg, cal_path)
+    tip = None
+    if cfg.fingertip is not None:
+        from catchctl.sensing.presets import load_fingertip
+
+        tip = load_fingertip(cfg.fingertip)
     replays = [load_replay(Path(p), material) for p in cfg.replay]
     channel = cfg.channel
     if channel == "field" and any(not r.has_field for r in replays):
@@ -1380,6 +1404,7 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
                 else {"lateral_spacing_mm": cfg.lateral_spacing_mm}
             ),
             **({} if cfg.depth_cells is None else {"depth_cells": cfg.depth_cells}),
+            fingertip=tip,
         )
         device = SimulatedStation(material, sim_cfg)
         for r in replays:
@@ -1435,6 +1460,16 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
         raise
     timings["identify_s"] = time.perf_counter() - t0
     trustworthy, verdict = _verdict(ident, cfg.rel_tol)
+    if tip is not None and cfg.runs > 0:
+        unmodelled = _unmodelled_sensor_effects(tip)
+        if unmodelled:
+            trustworthy = False
+            verdict.append(
+                f"the fingertip ({tip.name}) has "
+                + ", ".join(unmodelled)
+                + ": the estimator takes the taxel force as instantaneous and local, so "
+                "these bias θ̂ beyond its intervals (docs/calibration.md §10)"
+            )
     true = next((r.true_theta for r in runs if r.true_theta), None)
     true_theta = None if true is None else np.array([float(true[k]) for k in PARAM_NAMES])
     cal_id = (
