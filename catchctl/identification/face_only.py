@@ -152,21 +152,38 @@ class ModalPlant:
         drive = self._g * (a1 - rate * a2)
         jump = (a2 * self._g * self._vface[:, None, None]).sum(axis=0)
         q = np.asarray(traction_modes, dtype=float)
-        out = np.empty_like(q)
-        z = np.zeros(kappa.shape)
-        out[0] = np.tensordot(self._vface, z, axes=1) + jump * q[0]
-        cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        dts = np.diff(np.asarray(times, dtype=float))
-        for k, dt in enumerate(dts):
-            key = round(float(dt) * 1e9)
-            coeffs = cache.get(key)
-            if coeffs is None:
-                decay, w0, w1 = foh_weights(rate, float(dt))
-                coeffs = cache[key] = (decay, drive * w0, drive * w1)
-            decay, c0, c1 = coeffs
-            z = decay * z + c0 * q[k] + c1 * q[k + 1]
-            out[k + 1] = np.tensordot(self._vface, z, axes=1) + jump * q[k + 1]
-        return out
+        return _march(
+            rate,
+            drive,
+            q,
+            times,
+            lambda z, k: np.tensordot(self._vface, z, axes=1) + jump * q[k],
+        )
+
+
+def _march(
+    rate: np.ndarray,
+    drive: np.ndarray,
+    inputs: np.ndarray,
+    times: np.ndarray,
+    observe: Callable[[np.ndarray, int], np.ndarray],
+) -> np.ndarray:
+    """March decoupled modes ``z' = −rate·z + drive·u`` exactly over first-order-hold
+    inputs ``u`` (``inputs[k]`` broadcasts against the modes), from rest at ``times[0]``;
+    ``observe(z, k)`` is the output at frame ``k``."""
+    z = np.zeros(np.broadcast_shapes(np.shape(rate), np.shape(drive)))
+    out = [observe(z, 0)]
+    cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for k, dt in enumerate(np.diff(np.asarray(times, dtype=float))):
+        key = round(float(dt) * 1e9)
+        coeffs = cache.get(key)
+        if coeffs is None:
+            decay, w0, w1 = foh_weights(rate, float(dt))
+            coeffs = cache[key] = (decay, drive * w0, drive * w1)
+        decay, c0, c1 = coeffs
+        z = decay * z + c0 * inputs[k] + c1 * inputs[k + 1]
+        out.append(observe(z, k + 1))
+    return np.array(out)
 
 
 class LayerModalPlant(ModalPlant):
@@ -227,21 +244,8 @@ class LayerModalPlant(ModalPlant):
         u = u.real
         drive = np.linalg.solve(u, b[:, :, None])[:, :, 0]  # U⁻¹ b
         out_row = np.einsum("i,mij->mj", self._vface, u[:, :nx, :])  # face value per eigenmode
-        q = np.asarray(traction_modes, dtype=float).reshape(len(times), m)
-        out = np.empty_like(q)
-        z = np.zeros((m, nx + 1))
-        out[0] = 0.0
-        cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        dts = np.diff(np.asarray(times, dtype=float))
-        for k, dt in enumerate(dts):
-            key = round(float(dt) * 1e9)
-            coeffs = cache.get(key)
-            if coeffs is None:
-                decay, w0, w1 = foh_weights(rate, float(dt))
-                coeffs = cache[key] = (decay, drive * w0, drive * w1)
-            decay, c0, c1 = coeffs
-            z = decay * z + c0 * q[k][:, None] + c1 * q[k + 1][:, None]
-            out[k + 1] = np.einsum("mj,mj->m", out_row, z)
+        q = np.asarray(traction_modes, dtype=float).reshape(len(times), m, 1)
+        out = _march(rate, drive, q, times, lambda z, k: np.einsum("mj,mj->m", out_row, z))
         return out.reshape(len(times), ny, nz)
 
 
