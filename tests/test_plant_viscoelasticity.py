@@ -118,6 +118,28 @@ def test_column_indentation_and_creep_against_talbot():
     assert max(errors) < 2e-3
 
 
+def test_column_closed_form_is_second_order_in_space():
+    """The layered column's impedance t/U against its closed form at s → 0 (held depth,
+    the static scheme) and along a held-traction curve (small dt): the error falls 4× per
+    halving of the depth spacing."""
+    u = 0.5
+    static_errors, creep_errors = [], []
+    for cells in (10, 20, 40):
+        grid = column_grid(COLUMN_DELTA, cells)
+        plant = ViscoelasticPlant(grid, COLUMN_THETA, 1.0, "static", COLUMN_LAYER)
+        plant.step_indent(u, FlatTip(10.0))
+        exact = u * _face_impedance(1e-12)
+        static_errors.append(abs(plant.traction[0, 0] / exact - 1))
+        creep = ViscoelasticPlant(grid, COLUMN_THETA, dt=1e-4, contact_layer_mm=COLUMN_LAYER)
+        for _ in range(2000):
+            creep.step_traction(0.02)
+        depth = talbot(lambda s: (0.02 / s) / _face_impedance(s), 0.2)
+        creep_errors.append(abs(creep.face_phi[0, 0] / depth - 1))
+    for errors in (static_errors, creep_errors):
+        rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+        assert rates == pytest.approx([2.0, 2.0], abs=0.3), (errors, rates)
+
+
 def test_time_stepping_is_second_order_from_the_first_step():
     """Error at 0.05 s after a step falls 4× per halving of dt (the first steps included)."""
     grid = column_grid(COLUMN_DELTA, 40)
