@@ -342,3 +342,32 @@ def test_press_uses_a_calibration_file_and_checks_its_material(tmp_path, catalog
         app, ["press", "--material", "glass", "--calibration", str(path), "--out", str(tmp_path)]
     )
     assert wrong.exit_code == 2 and "calibration is for nano-foam" in wrong.output
+
+
+@pytest.mark.parametrize("rate_hz", [30.0, 100.0])
+def test_the_field_observer_steps_at_the_stations_frame_rate(tmp_path, rate_hz):
+    """A fingertip at 30 or 100 Hz (not the assumed 60): the observer's period is the
+    station's, the log records it, and the press tracks the plant's true force."""
+    from importlib.resources import files
+
+    from catchctl.recording.reader import open_run
+    from catchctl.runtime.press import PressConfig, run_press
+
+    text = files("catchctl.sensing").joinpath("data/fingertips/white-noise.toml").read_text()
+    text = text.replace('name = "white-noise"', f'name = "white-noise-{rate_hz:g}hz"')
+    head, rest = text.split("[rate_hz]", 1)
+    rest = rest.replace("value = 60.0", f"value = {rate_hz}", 1)
+    preset = tmp_path / "tip.toml"
+    preset.write_text(head + "[rate_hz]" + rest)
+    res = run_press(
+        PressConfig(
+            material="nano-foam", fingertip=str(preset), out=tmp_path, seed=1, duration_s=9.0
+        )
+    )
+    assert res.outcome.completed
+    meta = open_run(res.run_dir / "run.mcap").run
+    assert meta["frame_period_s"] == pytest.approx(1.0 / rate_hz)
+    rows = [r for r in res.summary["samples"] if r["available"]]
+    assert rows
+    for r in rows:
+        assert r["fte_true_n"] < 0.05 * r["target_force_n"], r

@@ -208,6 +208,7 @@ class PressController:
         self.admittance = AdmittanceFilter(a1, a2, gains, dt, hold="zoh")
         eps_star, lam_star = inner_loop_coefficients(theta.epsilon, theta.lam, gains)
         self.boundary = BoundaryController.from_grid(grid, eps_star, lam_star)
+        self._contact_layer_mm = contact_layer_mm
         self.observer = FieldObserver(grid, theta, template, frame_period_s, contact_layer_mm)
         self.limiter = RateLimiter(targets.max_speed_mm_s, dt)
         self._cell_area = grid.cell_area
@@ -222,6 +223,28 @@ class PressController:
     def reachable(self) -> bool:
         """Whether the nominal target is reached within the safe depth (quasi-statically)."""
         return self.planner.reachable(self.targets.nominal_force_n)
+
+    @property
+    def frame_period_s(self) -> float:
+        """The sensor frame period the field observer steps with, s."""
+        return self.observer.frame_period_s
+
+    def use_frame_period(self, frame_period_s: float) -> None:
+        """Step the field observer at the station's frame period (known once the station
+        is built, after the controller has checked the press can be planned).
+
+        Raises
+        ------
+        InputError
+            A period that is not a positive finite number of seconds.
+        """
+        period = float(frame_period_s)
+        if not (math.isfinite(period) and period > 0):
+            raise InputError(f"frame period must be > 0 s, got {frame_period_s!r}")
+        if period != self.observer.frame_period_s:
+            self.observer = FieldObserver(
+                self.grid, self.theta, self.template, period, self._contact_layer_mm
+            )
 
     def reset(self) -> None:
         """Back to rest before a run."""

@@ -442,6 +442,8 @@ def run_press(cfg: PressConfig) -> PressResult:
     rig = station_limits(device)
     if rig is not None:
         _check_force_limit(peak, rig.max_force_n, f"the rig ({cfg.station_file})")
+    # the field observer steps at the station's frame period, not an assumed 60 Hz
+    controller.use_frame_period(1.0 / device.info.frame_rate_hz)
     station = guarded(device, material, rig)
     run_id = cfg.run_id or new_run_id(material.name, cfg.seed)
     run_dir = Path(cfg.out) / run_id
@@ -459,6 +461,7 @@ def run_press(cfg: PressConfig) -> PressResult:
         "template": template.describe(),
         "seed": cfg.seed,
         "sample_times_s": list(cfg.sample_times_s),
+        "frame_period_s": controller.frame_period_s,
         "limits": {
             "max_force_n": material.limits.max_force_n,
             "max_depth_mm": material.limits.max_depth_mm,
