@@ -157,3 +157,66 @@ def test_sampling_error_without_an_order_takes_the_first_order_bound():
 
     got = sampling_error(np.array([-2.4e-5]), np.array([-2.5e-5]), np.array([1.35e-4]))
     np.testing.assert_allclose(got, [(1.35e-4 + 2.4e-5) / 2])
+
+
+def test_field_noise_gramian_matches_monte_carlo():
+    """A field of pure white noise through the rows: the propagated expected Gramian
+    (filter chain × spatial factors) against the Gramian actually accumulated."""
+    from catchctl.identification.layer_fit import LayerRowBlock
+    from catchctl.identification.regressor import FieldRegressor, RegressorSample
+
+    mat = LAYERED.get("nano-foam")
+    grid = mat.sample.grid(**{"lateral_spacing_mm": 4.0, "depth_cells": 6})
+    reg = FieldRegressor(grid, "field")
+    rng = np.random.default_rng(7)
+    sigma = 0.01
+    nf = grid.n_face
+
+    def sample():
+        return RegressorSample(rng.normal(0.0, sigma, grid.n_nodes), np.zeros(nf))
+
+    steps = []
+    for _ in range(32):  # realisations: the first sample's term is one draw per node
+        block = LayerRowBlock(reg, 1.0, sample(), field_noise_var=sigma**2)
+        steps += [block.advance(k / 60.0, sample()) for k in range(1, 241)]
+    got_inner = sum(s.inner for s in steps)
+    want_inner = sum(s.inner_noise for s in steps)
+    got_face = sum(s.face for s in steps)[2:, 2:]
+    want_face = sum(s.face_noise for s in steps)[2:, 2:]
+    for got, want in ((got_inner, want_inner), (got_face, want_face)):
+        np.testing.assert_allclose(np.diag(got), np.diag(want), rtol=0.1)
+        scale = np.sqrt(np.outer(np.diag(want), np.diag(want)))
+        assert np.abs(got - want).max() < 0.1 * scale.max()
+
+
+def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
+    """1 µm of camera noise per node and frame: uncorrected, the Laplacian's 1/h² makes
+    θ̂ 90 % low (measured); with the errors-in-variables correction every interval covers."""
+    from catchctl.runtime.calibrate import field_noise_variance
+
+    mat = LAYERED.get("nano-foam")
+    cfg = SimulatorConfig(field_channel=True, field_noise_mm=0.001, quantum_n=0.0, **COARSE)
+    station = SimulatedStation(mat, cfg)
+    runs = []
+    for i, kind in enumerate(("multisine", "chirp", "step")):
+        program = make_program(kind, mat, 3.0, 60.0, seed=i)
+        frames = run_excitation(station, program)
+        runs.append(
+            RunData(
+                f"run-{i}",
+                None,
+                program.describe(),
+                False,
+                frames,
+                program.window_start_s,
+                station.grid,
+                station.info.taxels,
+                tuple(station.info.channels),
+                mat.theta.as_dict(),
+            )
+        )
+    assert np.sqrt(field_noise_variance(runs)) == pytest.approx(0.001, rel=0.05)
+    ident = identify(runs, mat, "field", "taxels")
+    true = mat.theta.as_array()
+    assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
+    assert np.all(np.abs(ident.theta[:3] / true[:3] - 1) < 0.15)

@@ -116,6 +116,14 @@ def calibrate_cmd(
             help="Seed of the simulated noise and the steps (0 to 4294967295).", metavar="N"
         ),
     ] = 0,
+    field_noise: Annotated[
+        float,
+        typer.Option(
+            "--field-noise",
+            help="Simulated full-field (camera/DIC) noise sd per node and frame, mm (0 to 10).",
+            metavar="MM",
+        ),
+    ] = 0.0,
     fingertip: Annotated[
         str | None,
         typer.Option(
@@ -206,6 +214,7 @@ def calibrate_cmd(
         material_files=tuple(material_file or ()),
         command_line=tuple(sys.argv),
         fingertip=fingertip,
+        field_noise_mm=field_noise,
     )
     with terminate_like_interrupt():
         result = calibrate(cfg)

@@ -71,6 +71,9 @@ class SimulatorConfig:
         Sensor model (see :class:`catchctl.sensing.sensor_model.SensorModel`).
     field_channel : bool
         Expose the full-field 'visual' channel.
+    field_noise_mm : float
+        Standard deviation of the full-field channel's noise, mm: white, independent per
+        node and frame (a camera/DIC's displacement noise; docs/calibration.md §10).
     frame_rate_hz : float
         Sensor frame rate (60 Hz, the fingertip's); an idealised visual channel may be
         sampled faster, up to the plant rate.
@@ -93,6 +96,7 @@ class SimulatorConfig:
     quantum_n: float = 0.01
     threshold_n: float = 0.02
     field_channel: bool = False
+    field_noise_mm: float = 0.0
     frame_rate_hz: float = 60.0
     force_patch_radius_mm: float = 6.0
     seed: int = 0
@@ -204,6 +208,7 @@ class SimulatedStation:
         # the former sensor keeps its former noise stream
         legacy = self.config.fingertip is None
         self._rng = np.random.default_rng(self.config.seed if legacy else noise)
+        self._field_rng = np.random.default_rng([self.config.seed, 0x4649454C44])
         self._clock_rng = np.random.default_rng(clock)
         self._baseline_rng = np.random.default_rng(baseline)
 
@@ -283,6 +288,11 @@ class SimulatedStation:
         field_phi = field_force = None
         if self.config.field_channel:
             field_phi = np.array(self.plant.phi, dtype=float)
+            if self.config.field_noise_mm > 0:
+                # its own stream: the taxels' noise is the same with or without it
+                field_phi += self._field_rng.normal(
+                    0.0, self.config.field_noise_mm, field_phi.shape
+                ) * np.broadcast_to(self.grid.mask, field_phi.shape)
             field_force = np.array(traction, dtype=float)
         truth = GroundTruth(
             resultant_force=self.plant.resultant_force(),

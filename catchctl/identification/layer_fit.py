@@ -40,14 +40,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
 from scipy.optimize import least_squares
 
 from catchctl.errors import CalibrationError
-from catchctl.identification.filters import FohFilter
+from catchctl.identification.filters import FohFilter, foh_discretise
 from catchctl.identification.observer import _NoisePropagator
 from catchctl.identification.regressor import FieldRegressor, RegressorSample
 
@@ -90,6 +90,9 @@ class LayerStep:
         Expected force-noise part of ``face[:2, :2]`` (errors in variables).
     rows : ndarray, shape (2,)
         Rows per group times ``dt``.
+    inner_noise, face_noise : ndarray, shapes (3, 3) and (7, 7)
+        Expected part of ``inner`` and ``face`` that the full field's own noise adds
+        (errors in variables; zero for a noise-free field).
     """
 
     block: int
@@ -99,6 +102,60 @@ class LayerStep:
     face: np.ndarray
     noise: np.ndarray
     rows: np.ndarray
+    inner_noise: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    face_noise: np.ndarray = field(default_factory=lambda: np.zeros((7, 7)))
+
+
+class _FieldNoise:
+    """Covariance of white field noise through the order-2 FOH chain, at one node.
+
+    The chain's state ``(Fφ, F²φ)``, the last sample, the first and the second sample
+    move linearly in the noise samples, so their covariance ``P`` obeys
+    ``P⁺ = M P Mᵀ + σ² c cᵀ`` (``M`` the FOH step, ``c`` where the new sample enters).
+    The filtered signals of the rows are fixed combinations of that state
+    (:meth:`combinations`); their covariance is ``eᵀ P e``.
+    """
+
+    def __init__(self, rate: float, var: float) -> None:
+        self.rate, self.var = float(rate), float(var)
+        self.p = np.zeros((5, 5))  # (Fφ, F²φ, x_last, x0, x1)
+        self.p[2:4, 2:4] = var  # x_last is x0 at the start
+        self.steps, self.elapsed, self.first_dt = 0, 0.0, 0.0
+
+    def step(self, dt: float) -> None:
+        a_d, b0, b1 = foh_discretise(self.rate, _ORDER, dt)
+        m = np.zeros((5, 5))
+        m[:2, :2], m[:2, 2] = a_d, b0
+        m[3, 3] = 1.0
+        c = np.zeros(5)
+        c[:2], c[2] = b1, 1.0
+        if self.steps == 0:
+            c[4] = 1.0  # the new sample is x1
+            self.first_dt = dt
+        else:
+            m[4, 4] = 1.0
+        self.p = m @ self.p @ m.T + self.var * np.outer(c, c)
+        self.steps += 1
+        self.elapsed += dt
+
+    def combinations(self) -> np.ndarray:
+        """Rows ``e`` of ``F²[φ_t]``, ``F²φ`` and ``F²[φ_tt]`` in the state (3, 5)."""
+        rate, tau = self.rate, self.elapsed
+        w = tau * math.exp(-rate * tau)
+        slope = w / self.first_dt
+        return np.array(
+            [
+                [1.0, -rate, 0.0, -w, 0.0],
+                [0.0, 1.0, 0.0, 0.0, 0.0],
+                [
+                    -2.0 * rate,
+                    rate**2,
+                    1.0,
+                    -math.exp(-rate * tau) + slope + rate * w,
+                    -slope,
+                ],
+            ]
+        )
 
 
 class LayerRowBlock:
@@ -115,10 +172,17 @@ class LayerRowBlock:
         The data at the window start (the filters start at rest there).
     block : int
         Index of the run.
+    field_noise_var : float
+        Variance of the full field's white noise per node and frame, mm² (0: exact).
     """
 
     def __init__(
-        self, regressor: FieldRegressor, rate: float, first: RegressorSample, block: int = 0
+        self,
+        regressor: FieldRegressor,
+        rate: float,
+        first: RegressorSample,
+        block: int = 0,
+        field_noise_var: float = 0.0,
     ) -> None:
         self.regressor, self.rate, self.block = regressor, float(rate), int(block)
         self._phi = FohFilter(rate, first.phi, _ORDER)
@@ -131,6 +195,10 @@ class LayerRowBlock:
         self._noise = None
         if first.noise_var is not None:
             self._noise = _NoisePropagator(self.rate, _ORDER, float(np.sum(first.noise_var)))
+        self._field_noise = None
+        if field_noise_var > 0:
+            self._field_noise = _FieldNoise(self.rate, field_noise_var)
+            self._spatial = regressor.noise_spatial_factors()
 
     def advance(self, t_elapsed: float, s: RegressorSample) -> LayerStep:
         """Move to the sample ``s`` taken ``t_elapsed`` s after the window start."""
@@ -170,7 +238,7 @@ class LayerRowBlock:
         if self._noise is not None:
             v = 0.0 if s.noise_var is None else float(np.sum(s.noise_var))
             noise = self._noise.step(dt, v) * dt
-        return LayerStep(
+        step = LayerStep(
             self.block,
             tau,
             dt,
@@ -179,6 +247,30 @@ class LayerRowBlock:
             noise,
             self._rows * dt,
         )
+        if self._field_noise is not None:
+            step.inner_noise, step.face_noise = self._field_noise_grams(dt)
+        return step
+
+    # (temporal combination, spatial operator: 0 identity, 1 Laplacian) of each column
+    _INNER_COLUMNS = ((0, 0), (1, 1), (1, 0))  # Y, D = ΔP, P
+    _FACE_COLUMNS = ((0, 0), (1, 1), (1, 0), (2, 0), (0, 1))  # Y, D, P, Y_t, D_t = ΔY
+
+    def _field_noise_grams(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The field noise's expected share of this step's Gramians (errors in variables):
+        ``dt · (e_aᵀ P e_b) · Σ_rows Σ_j S^a_ij S^b_ij`` for columns ``a, b``."""
+        fn = self._field_noise
+        fn.step(dt)  # type: ignore[union-attr]
+        e = fn.combinations()  # type: ignore[union-attr]
+        temporal = e @ fn.p @ e.T  # type: ignore[union-attr]
+        out = []
+        groups = ((0, self._INNER_COLUMNS, 0, 3), (1, self._FACE_COLUMNS, 2, 7))
+        for group, columns, offset, size in groups:
+            g = np.zeros((size, size))
+            for i, (ta, sa) in enumerate(columns):
+                for j, (tb, sb) in enumerate(columns):
+                    g[offset + i, offset + j] = temporal[ta, tb] * self._spatial[group, sa, sb]
+            out.append(g * dt)
+        return out[0], out[1]
 
 
 def face_coefficients(theta5: np.ndarray, hx: float) -> tuple[np.ndarray, np.ndarray]:
@@ -327,8 +419,8 @@ def fit_layer(
     if not steps:
         raise CalibrationError("no frames to fit")
     return _fit(
-        sum(s.inner for s in steps),
-        sum(s.face for s in steps),
+        sum(s.inner - s.inner_noise for s in steps),
+        sum(s.face - s.face_noise for s in steps),
         sum(s.noise for s in steps),
         sum(s.rows for s in steps),
         hx,
@@ -347,7 +439,16 @@ def fit_layer_sums(sums: LayerStep, hx: float, theta0: np.ndarray | None = None)
     CalibrationError
         No excitation of the interior rows yet.
     """
-    return _fit(sums.inner, sums.face, sums.noise, sums.rows, hx, theta0, None, 1.0).theta
+    return _fit(
+        sums.inner - sums.inner_noise,
+        sums.face - sums.face_noise,
+        sums.noise,
+        sums.rows,
+        hx,
+        theta0,
+        None,
+        1.0,
+    ).theta
 
 
 def _fit(
@@ -398,9 +499,9 @@ def _fit(
         step_meat = np.zeros((_P, _P))
         for s in steps:
             key = (s.block, int(s.t // block_s))
-            gb_face = s.face.copy()
+            gb_face = s.face - s.face_noise
             gb_face[:2, :2] -= s.noise
-            score = weights[0] * j_in.T @ (s.inner @ c_in)
+            score = weights[0] * j_in.T @ ((s.inner - s.inner_noise) @ c_in)
             score = score + weights[1] * j_face.T @ (gb_face @ c_face)
             sums[key] = sums.get(key, 0.0) + score
             step_meat += np.outer(score, score)

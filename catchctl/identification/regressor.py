@@ -156,6 +156,30 @@ class FieldRegressor:
             "force_rows": self.n_force_rows,
         }
 
+    def noise_spatial_factors(self) -> np.ndarray:
+        """``Σ_rows Σ_j S^a_ij S^b_ij`` for white node noise, per row group, shape (2, 2, 2).
+
+        Group 0: the rows without force, group 1: the force rows (nodes, or taxel
+        combinations ``W̄``); ``a, b`` ∈ {0: the node field itself, 1: its Laplacian}.
+        The expected Gramian of a field's independent node noise through a row's linear
+        map is this factor times the noise's temporal covariance (layer_fit.py).
+        """
+        lap = self._lap
+        n_in = self._interior
+        maps_in = (sp.eye(self.n_nodes, format="csr")[:n_in], lap[:n_in])
+        face_id = sp.eye(self.n_nodes, format="csr")[n_in:]
+        face_lap = lap[n_in:]
+        if self.force_source == "taxels":
+            maps_face = (sp.csr_array(self._w @ face_id), sp.csr_array(self._w @ face_lap))
+        else:
+            maps_face = (face_id, face_lap)
+        out = np.zeros((2, 2, 2))
+        for g, maps in enumerate((maps_in, maps_face)):
+            for a in range(2):
+                for b in range(2):
+                    out[g, a, b] = float(sp.csr_array(maps[a]).multiply(maps[b]).sum())
+        return out
+
     def laplacian(self, nodes: np.ndarray) -> np.ndarray:
         """``Δ`` of a node field (packed)."""
         return self._lap @ nodes

@@ -203,6 +203,8 @@ class CalibrateConfig:
     fingertip: str | None = None
     """A fingertip preset (name or TOML) for the simulator; None: the idealised sensor of
     ``noise_n``, ``quantum_n`` and ``displacement_noise_mm``."""
+    field_noise_mm: float = 0.0
+    """Noise of the simulated full field (a camera/DIC), mm per node and frame."""
 
 
 @dataclass
@@ -471,6 +473,7 @@ def _validate(cfg: CalibrateConfig) -> None:
     check_float("--noise-n", cfg.noise_n, 0.0, 10.0, unit="N")
     check_float("--displacement-noise", cfg.displacement_noise_mm, 0.0, 10.0, unit="mm")
     check_float("--quantum", cfg.quantum_n, 0.0, 10.0, unit="N")
+    check_float("--field-noise", cfg.field_noise_mm, 0.0, 10.0, unit="mm")
     check_float("--rel-tol", cfg.rel_tol, 0.0, 10.0, lo_open=True)
     check_int("--seed", cfg.seed, 0, SEED_MAX)
     if cfg.lateral_spacing_mm is not None:
@@ -885,7 +888,25 @@ def _add_steps(a: LayerStep, b: LayerStep) -> LayerStep:
         a.face + b.face,
         a.noise + b.noise,
         a.rows + b.rows,
+        a.inner_noise + b.inner_noise,
+        a.face_noise + b.face_noise,
     )
+
+
+def field_noise_variance(runs: Sequence[RunData]) -> float:
+    """Variance of the full field's noise per node and frame, mm², from the data alone.
+
+    The fourth difference in time of every node's φ (regressor.estimate_taxel_noise:
+    white noise only, for a field smooth on the frame scale), pooled over the nodes and
+    runs. The simulator's field is exact unless ``--field-noise`` is given; a camera or
+    DIC field is not.
+    """
+    series = [
+        np.array([np.asarray(f.field_phi, dtype=float).ravel() for f in r.window_frames()])
+        for r in runs
+    ]
+    pooled = [estimate_taxel_noise(x) for x in series if x.shape[0] >= 5]
+    return float(np.mean(pooled)) if pooled else 0.0
 
 
 def _field_samples(
@@ -921,7 +942,11 @@ def _layer_full_field(
     grid = runs[0].grid
     reg = _field_regressor(runs, force_source, noise_var, gate_n)
     windows, samples = _field_samples(runs, reg, every)
-    blocks = [LayerRowBlock(reg, filter_rate, s[0], b) for b, s in enumerate(samples)]
+    field_var = field_noise_variance(runs)
+    blocks = [
+        LayerRowBlock(reg, filter_rate, s[0], b, field_noise_var=field_var)
+        for b, s in enumerate(samples)
+    ]
     steps: list[LayerStep] = []
     hist_t: list[float] = []
     hist: list[np.ndarray] = []
@@ -1405,6 +1430,7 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
             ),
             **({} if cfg.depth_cells is None else {"depth_cells": cfg.depth_cells}),
             fingertip=tip,
+            field_noise_mm=cfg.field_noise_mm,
         )
         device = SimulatedStation(material, sim_cfg)
         for r in replays:
