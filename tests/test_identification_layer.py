@@ -22,31 +22,36 @@ COARSE = {"lateral_spacing_mm": 4.0, "depth_cells": 6}
 LAYERED = load_catalogue(reading="contact-layer")
 
 
+def _run_data(i, program, frames, station, mat):
+    return RunData(
+        f"run-{i}",
+        None,  # type: ignore[arg-type]
+        program.describe(),
+        False,
+        frames,
+        program.window_start_s,
+        station.grid,
+        station.info.taxels,
+        tuple(station.info.channels),
+        mat.theta.as_dict(),
+        true_layer_mm=mat.contact_layer_mm,
+    )
+
+
+def _simulated_runs(mat, cfg, kinds, duration, rate):
+    station = SimulatedStation(mat, cfg)
+    out = []
+    for i, kind in enumerate(kinds):
+        program = make_program(kind, mat, duration, rate, seed=i)
+        out.append(_run_data(i, program, run_excitation(station, program), station, mat))
+    return out
+
+
 @functools.cache
 def _runs(name: str, kinds: tuple[str, ...], duration: float, rate: float):
     mat = LAYERED.get(name)
     cfg = SimulatorConfig(field_channel=True, frame_rate_hz=rate, quantum_n=0.0, **COARSE)
-    station = SimulatedStation(mat, cfg)
-    runs = []
-    for i, kind in enumerate(kinds):
-        program = make_program(kind, mat, duration, rate, seed=i)
-        frames = run_excitation(station, program)
-        runs.append(
-            RunData(
-                f"run-{i}",
-                None,  # type: ignore[arg-type]
-                program.describe(),
-                False,
-                frames,
-                program.window_start_s,
-                station.grid,
-                station.info.taxels,
-                tuple(station.info.channels),
-                mat.theta.as_dict(),
-                true_layer_mm=mat.contact_layer_mm,
-            )
-        )
-    return mat, runs
+    return mat, _simulated_runs(mat, cfg, kinds, duration, rate)
 
 
 def test_face_coefficients_jacobian_matches_finite_differences():
@@ -196,25 +201,7 @@ def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
 
     mat = LAYERED.get("nano-foam")
     cfg = SimulatorConfig(field_channel=True, field_noise_mm=0.001, quantum_n=0.0, **COARSE)
-    station = SimulatedStation(mat, cfg)
-    runs = []
-    for i, kind in enumerate(("multisine", "chirp", "step")):
-        program = make_program(kind, mat, 3.0, 60.0, seed=i)
-        frames = run_excitation(station, program)
-        runs.append(
-            RunData(
-                f"run-{i}",
-                None,
-                program.describe(),
-                False,
-                frames,
-                program.window_start_s,
-                station.grid,
-                station.info.taxels,
-                tuple(station.info.channels),
-                mat.theta.as_dict(),
-            )
-        )
+    runs = _simulated_runs(mat, cfg, ("multisine", "chirp", "step"), 3.0, 60.0)
     assert np.sqrt(field_noise_variance(runs)) == pytest.approx(0.001, rel=0.05)
     ident = identify(runs, mat, "field", "taxels")
     true = mat.theta.as_array()
