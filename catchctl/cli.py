@@ -358,7 +358,10 @@ def press_cmd(
         typer.echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)
         if outcome.signal is not None:
             raise typer.Exit(signal_exit_code(outcome.signal))
-        raise typer.Exit(EXIT_INTERRUPTED if outcome.interrupted else SafetyStop.exit_code)
+        if outcome.interrupted:
+            raise typer.Exit(EXIT_INTERRUPTED)
+        # a device fault exits 5, a safety stop 6 (errors.py)
+        raise typer.Exit(outcome.error_exit_code or SafetyStop.exit_code)
 
 
 devices_app = typer.Typer(

@@ -7,6 +7,7 @@ finite-difference Jacobian, and the face-traction row the layer's row must reduc
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -197,12 +198,14 @@ def test_field_noise_gramian_matches_monte_carlo():
 def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     """1 µm of camera noise per node and frame: uncorrected, the Laplacian's 1/h² makes
     θ̂ 90 % low (measured); with the errors-in-variables correction every interval covers."""
-    from catchctl.runtime.calibrate import field_noise_variance
+    from catchctl.runtime.calibrate import field_noise_variance, measured_field_noise
 
     mat = LAYERED.get("nano-foam")
     cfg = SimulatorConfig(field_channel=True, field_noise_mm=0.001, quantum_n=0.0, **COARSE)
     runs = _simulated_runs(mat, cfg, ("multisine", "chirp", "step"), 3.0, 60.0)
-    assert np.sqrt(field_noise_variance(runs)) == pytest.approx(0.001, rel=0.05)
+    runs = [dataclasses.replace(r, field_noise_mm=0.001) for r in runs]  # as declared
+    assert np.sqrt(field_noise_variance(runs)) == pytest.approx(0.001)
+    assert measured_field_noise(runs) == pytest.approx(0.001, rel=0.05)  # the data agree
     ident = identify(runs, mat, "field", "taxels")
     true = mat.theta.as_array()
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1

@@ -139,3 +139,56 @@ def test_a_failed_batch_start_leaves_no_folder_behind(tmp_path):
         with batch_lock(out):
             raise DeviceError("again")
     assert (out / "notes.txt").read_text() == "mine\n"
+
+
+@pytest.mark.parametrize(
+    ("error", "code"),
+    [("device", 5), ("safety", 6)],
+)
+def test_a_press_stopped_by_a_device_fault_exits_5_and_by_a_safety_stop_6(error, code):
+    """The outcome carries the stopping error's exit code (errors.py), so the CLI does
+    not report every stop as a safety stop."""
+    from types import SimpleNamespace
+
+    from catchctl.errors import DeviceError, SafetyStop
+    from catchctl.runtime.run_loop import run_press_loop
+
+    class Station:
+        def __init__(self):
+            self.clock, self.commands = 0.0, 0
+
+        def stage(self):
+            pass
+
+        def unstage(self):
+            pass
+
+        def stop(self):
+            pass
+
+        def read_frame(self):
+            return None
+
+        def now(self):
+            return self.clock
+
+        def wait_until(self, t):
+            self.clock = t
+
+        def command(self, cmd):
+            self.commands += 1
+            if self.commands == 10:
+                if error == "device":
+                    raise DeviceError("arm: CAN bus timeout")
+                raise SafetyStop("force 30 N above the limit")
+
+    class Controller:
+        def reset(self):
+            pass
+
+        def step(self, t):
+            return SimpleNamespace(command_depth_mm=0.0)
+
+    outcome = run_press_loop(Station(), Controller(), 0.1)
+    assert not outcome.completed and not outcome.interrupted
+    assert outcome.error_exit_code == code

@@ -187,6 +187,7 @@ class SimulatedStation:
                 "plant_dt_s": cfg.dt,
                 "plant_scheme": cfg.scheme,
                 "sensor_noise_n": tip.noise_n,
+                "field_noise_mm": cfg.field_noise_mm if cfg.field_channel else None,
                 "sensor_quantum_n": tip.quantum_n,
                 "sensor_threshold_n": tip.threshold_n,
                 "sensor_seed": cfg.seed,

@@ -245,6 +245,8 @@ class RunData:
     threshold_n: float = 0.02
     true_layer_mm: float | None = None
     """The simulated sample's contact layer (reporting only), mm."""
+    field_noise_mm: float = 0.0
+    """The full field's noise as the station declares it (its camera's), mm."""
 
     @property
     def has_field(self) -> bool:
@@ -571,6 +573,7 @@ def load_replay(path: Path, material: Material) -> RunData:
         true_theta=run.get("true_theta"),
         true_layer_mm=run.get("true_contact_layer_mm"),
         threshold_n=float(meta.get("sensor_threshold_n", 0.02)),
+        field_noise_mm=float(meta.get("field_noise_mm") or 0.0),
     )
 
 
@@ -715,6 +718,7 @@ def _record_run(
         true_theta=info.metadata.get("true_theta"),
         true_layer_mm=info.metadata.get("contact_layer_mm"),
         threshold_n=float(info.metadata.get("sensor_threshold_n", 0.02)),
+        field_noise_mm=float(info.metadata.get("field_noise_mm") or 0.0),
     )
 
 
@@ -877,6 +881,7 @@ def _identify_field(
 
 
 _ONLINE_EVERY_S = 0.05
+_LAYER_MIN_T2 = 9.0
 
 
 def _add_steps(a: LayerStep, b: LayerStep) -> LayerStep:
@@ -894,19 +899,26 @@ def _add_steps(a: LayerStep, b: LayerStep) -> LayerStep:
 
 
 def field_noise_variance(runs: Sequence[RunData]) -> float:
-    """Variance of the full field's noise per node and frame, mm², from the data alone.
+    """Variance of the full field's noise per node and frame, mm², as the stations declare
+    it (a camera's or DIC's specification; the simulator's ``--field-noise``).
 
-    The fourth difference in time of every node's φ (regressor.estimate_taxel_noise:
-    white noise only, for a field smooth on the frame scale), pooled over the nodes and
-    runs. The simulator's field is exact unless ``--field-noise`` is given; a camera or
-    DIC field is not.
+    Declared, not estimated: the fourth difference in time (:func:`measured_field_noise`)
+    of a noise-free field at 60 Hz is not zero (a 2 Hz multisine of 0.5 mm leaves
+    ``(ωT)⁴A`` ≈ 1 µm), and subtracting that as noise would bias the fit.
     """
+    return max((r.field_noise_mm**2 for r in runs), default=0.0)
+
+
+def measured_field_noise(runs: Sequence[RunData]) -> float:
+    """The field noise's standard deviation read off the data, mm: the fourth difference
+    in time of every node's φ (regressor.estimate_taxel_noise), pooled over nodes and
+    runs — a check of the declared level, reported beside it."""
     series = [
         np.array([np.asarray(f.field_phi, dtype=float).ravel() for f in r.window_frames()])
         for r in runs
     ]
     pooled = [estimate_taxel_noise(x) for x in series if x.shape[0] >= 5]
-    return float(np.mean(pooled)) if pooled else 0.0
+    return math.sqrt(float(np.mean(pooled))) if pooled else 0.0
 
 
 def _field_samples(
@@ -1005,9 +1017,11 @@ def _identify_field_layer(
     info = fit.information
     schur = info[:4, :4] - np.outer(info[:4, 4], info[4, :4]) / max(info[4, 4], 1e-300)
     duration = max(r.window_frames()[-1].t - r.window_frames()[0].t for r in runs)
-    # a parameter counts as excited when the data determine it: its t-statistic squared
-    # (θ̂/se)² plays the column SNR of the linear rows (persistence.DEFAULT_MIN_SNR); se
-    # from the block sandwich, or per sample interval when there are too few blocks
+    # a parameter counts as excited when the data tell it from zero: its t-statistic
+    # squared (θ̂/se)² plays the column SNR of the linear rows, at least 3² (an estimate
+    # within three standard errors of 0 carries nothing but noise; how well the excited
+    # ones are determined is the intervals' verdict); se from the block sandwich, or per
+    # sample interval when there are too few blocks
     var = np.diag(fit.covariance)[:4]
     # per-interval blocks ignore the filter's memory (~order/L′ s): inflate by the
     # intervals in one memory length, the effective count of correlated samples
@@ -1020,7 +1034,13 @@ def _identify_field_layer(
         snr = np.where(var > 0, fit.theta[:4] ** 2 / var, np.inf)
     snr = np.where(np.isfinite(snr) | (var > 0), snr, 0.0)
     noise_gram = np.diag(np.diag(schur) / np.where(snr > 0, snr, 1e-300))
-    pe = pe_report(schur, noise_gram, duration_s=duration, alive=np.ones(4, dtype=bool))
+    pe = pe_report(
+        schur,
+        noise_gram,
+        min_snr=_LAYER_MIN_T2,
+        duration_s=duration,
+        alive=np.ones(4, dtype=bool),
+    )
     src = "taxels" if force_source == "taxels" else "field"
     notes = []
     if src == "taxels":
@@ -1029,6 +1049,13 @@ def _identify_field_layer(
             "(removed from the face rows' Gramian: errors-in-variables correction)"
             if noise_var > 0
             else "force noise from the data: none detected"
+        )
+    declared = math.sqrt(field_noise_variance(runs))
+    if declared > 0:
+        notes.append(
+            f"full-field noise: σ = {declared:.3g} mm per node and frame as declared "
+            f"(the data's fourth differences read {measured_field_noise(runs):.3g} mm), "
+            "removed from the rows' Gramians: errors-in-variables correction"
         )
     notes.append(
         "contact-layer reading: the interior rows give ε, λ; the face rows, bilinear in "

@@ -56,6 +56,9 @@ class RunOutcome:
         Station time reached, s.
     signal : int or None
         The signal that interrupted it (SIGTERM, SIGHUP); None for Ctrl-C or no interrupt.
+    error_exit_code : int or None
+        The exit code of the error that stopped it (errors.py: 6 a safety stop, 5 a
+        device fault), None when it completed or was interrupted.
     """
 
     completed: bool
@@ -63,6 +66,7 @@ class RunOutcome:
     interrupted: bool
     duration_s: float
     signal: int | None = None
+    error_exit_code: int | None = None
 
 
 def _call(subscribers: Sequence[Any], hook: str, arg: Any) -> None:
@@ -92,6 +96,7 @@ def run_press_loop(
     reason: str | None = None
     interrupted = False
     signum: int | None = None
+    error_code: int | None = None
     t = 0.0
     station.stage()
     controller.reset()
@@ -112,20 +117,20 @@ def run_press_loop(
             if frame is not None:
                 _call(subscribers, "on_frame", frame)
         except SafetyStop as stop:
-            reason = f"safety stop: {stop.reason}"
+            reason, error_code = f"safety stop: {stop.reason}", stop.exit_code
         except KeyboardInterrupt as exc:
             signum = getattr(exc, "signum", None)
             name = getattr(exc, "name", "Ctrl-C")
             reason, interrupted = f"interrupted ({name}): retracted and stopped", True
         except CatchctlError as err:
-            reason = f"device error: {err}"
+            reason, error_code = f"device error: {err}", err.exit_code
         station.stop()
         if reason is not None:
             _record_retract(station, subscribers, t)
     finally:
         station.stop()
         station.unstage()
-    outcome = RunOutcome(reason is None, reason, interrupted, t, signum)
+    outcome = RunOutcome(reason is None, reason, interrupted, t, signum, error_code)
     _call(subscribers, "on_end", outcome)
     return outcome
 
