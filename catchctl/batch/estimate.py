@@ -144,6 +144,7 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
     from catchctl.batch.runner import default_jobs
 
     t_start = time.perf_counter()
+    busy_start = _busy_jiffies()
     cores = default_jobs()
     fixed: dict[str, float] = {}
     per_s: dict[tuple[str, str], float] = {}
@@ -183,8 +184,11 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
                 else:
                     t_long = timed(r, long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
-    # the other load is read off the probes alone (their CPU over their wall time)
-    other = _other_load(cpu_total, time.perf_counter() - t_start, cores)
+    # the other load is read off the probes' own window: their CPU over their wall time,
+    # and what the machine's CPU counters say the rest of it did meanwhile
+    other = _other_load(
+        cpu_total, time.perf_counter() - t_start, cores, _busy_cores(busy_start, cores)
+    )
     # a worker is a fresh interpreter: it pays every import the probes, run in this
     # already warm process, did not (the first probe only sees what was still missing)
     startup = max(startup, _fresh_worker_cpu_s(firsts))
@@ -220,17 +224,40 @@ def _load_average_other(cores: int) -> float:
         return 0.0
 
 
-def _other_load(cpu_s: float, wall_s: float, cores: int) -> float:
+def _busy_jiffies() -> tuple[int, int] | None:
+    """(busy, total) CPU jiffies of the whole machine so far (Linux ``/proc/stat``)."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = [int(v) for v in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+    return sum(fields) - idle, sum(fields)
+
+
+def _busy_cores(start: tuple[int, int] | None, cores: int) -> float | None:
+    """Cores' worth of CPU the whole machine used since ``start``, or None if unknown."""
+    end = _busy_jiffies()
+    if start is None or end is None or end[1] <= start[1]:
+        return None
+    return cores * (end[0] - start[0]) / (end[1] - start[1])
+
+
+def _other_load(cpu_s: float, wall_s: float, cores: int, busy_cores: float | None = None) -> float:
     """The other load the probes met, from the share of a core they got.
 
     A single busy process that gets the fraction ``f`` of a core shares the cores with
     ``cores / f − 1`` other runnable processes. Getting a whole core only says that there
-    were at most ``cores − 1``: the load average tells how many (it lags by a minute, so
-    it is the fallback, not the measure).
+    were at most ``cores − 1``: then the machine's CPU counters over the same window
+    tell how many (``busy_cores`` less the probes' own share), and only without them the
+    1-minute load average, which lags: right after a heavy minute it still counts load
+    that has ended (a dry run after the test suite estimated 13 s for a batch of 8.7 s).
     """
     share = cpu_s / wall_s if wall_s > 0 else 1.0
     if share < 0.9:
         return max(0.0, cores / share - 1.0)
+    if busy_cores is not None:
+        return min(float(cores - 1), max(0.0, busy_cores - share))
     return min(float(cores - 1), _load_average_other(cores))
 
 
