@@ -203,8 +203,6 @@ class LayerModalPlant(ModalPlant):
     h)``; the face has no instantaneous response (the layer's force is a state).
     """
 
-    n_params = 5
-
     def face_response(
         self, theta: np.ndarray, times: np.ndarray, traction_modes: np.ndarray
     ) -> np.ndarray:

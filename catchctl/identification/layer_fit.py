@@ -52,7 +52,6 @@ from catchctl.identification.observer import _NoisePropagator
 from catchctl.identification.regressor import FieldRegressor, RegressorSample
 
 __all__ = [
-    "LAYER_PARAMS",
     "LayerFit",
     "LayerRowBlock",
     "LayerStep",
@@ -61,7 +60,6 @@ __all__ = [
     "fit_layer_sums",
 ]
 
-LAYER_PARAMS = ("epsilon", "a1", "a2", "lambda", "contact_layer_mm")
 _P = 5
 _ORDER = 2
 _MAX_WEIGHT_ITERATIONS = 20

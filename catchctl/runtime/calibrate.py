@@ -845,19 +845,8 @@ def _identify_field(
         "all four parameters (every grid node is a row: ε, λ from all of them, a1, a2 from "
         "the contact-face rows where the force acts)"
     )
-    notes = []
-    if src == "taxels":
-        notes.append(
-            f"force noise from the data: σ = {math.sqrt(noise_var):.3g} N per taxel "
-            "(removed from the regressor's Gramian: errors-in-variables correction)"
-            if noise_var > 0
-            else "force noise from the data: none detected"
-        )
-    notes.append(
-        "95 % intervals: block-sandwich covariance over "
-        f"{res.n_blocks} blocks of {block_s:g} s (t, {res.dof} dof) plus the sampling term "
-        "|θ̂(T) − θ̂(2T)|/3"
-        + (" and the taxel-gate term |θ̂(gate) − θ̂(2·gate)|" if src == "taxels" else "")
+    notes = _field_notes(
+        src, noise_var, "the regressor's", res.n_blocks, block_s, res.dof, "|θ̂(T) − θ̂(2T)|/3"
     )
     return Identification(
         channel="field",
@@ -1042,14 +1031,15 @@ def _identify_field_layer(
         alive=np.ones(4, dtype=bool),
     )
     src = "taxels" if force_source == "taxels" else "field"
-    notes = []
-    if src == "taxels":
-        notes.append(
-            f"force noise from the data: σ = {math.sqrt(noise_var):.3g} N per taxel "
-            "(removed from the face rows' Gramian: errors-in-variables correction)"
-            if noise_var > 0
-            else "force noise from the data: none detected"
-        )
+    notes = _field_notes(
+        src,
+        noise_var,
+        "the face rows'",
+        fit.n_blocks,
+        block_s,
+        fit.dof,
+        "|θ̂(T) − θ̂(2T)|/(2^p − 1), its order p read off the rates T, 2T, 3T",
+    )
     declared = math.sqrt(field_noise_variance(runs))
     if declared > 0:
         notes.append(
@@ -1061,12 +1051,6 @@ def _identify_field_layer(
         "contact-layer reading: the interior rows give ε, λ; the face rows, bilinear in "
         "θ, give a1, a2 and the layer h (Gauss–Newton on the rows' Gramians, "
         "docs/model.md §8)"
-    )
-    notes.append(
-        "95 % intervals: block-sandwich covariance over "
-        f"{fit.n_blocks} blocks of {block_s:g} s (t, {fit.dof} dof) plus the sampling term "
-        "|θ̂(T) − θ̂(2T)|/(2^p − 1), its order p read off the rates T, 2T, 3T"
-        + (" and the taxel-gate term |θ̂(gate) − θ̂(2·gate)|" if src == "taxels" else "")
     )
     err = np.tile(fit.residual_rms, (max(hist_t.size, 1), 1))
     return Identification(
@@ -1093,6 +1077,32 @@ def _identify_field_layer(
         layer_halfwidth=float(halfwidth[4]),
         layer=fit,
     )
+
+
+def _field_notes(
+    src: str,
+    noise_var: float,
+    gramian: str,
+    n_blocks: int,
+    block_s: float,
+    dof: int,
+    sampling: str,
+) -> list[str]:
+    """The full field's notes on the force noise and on what its intervals contain."""
+    notes = []
+    if src == "taxels":
+        notes.append(
+            f"force noise from the data: σ = {math.sqrt(noise_var):.3g} N per taxel "
+            f"(removed from {gramian} Gramian: errors-in-variables correction)"
+            if noise_var > 0
+            else "force noise from the data: none detected"
+        )
+    gate = " and the taxel-gate term |θ̂(gate) − θ̂(2·gate)|" if src == "taxels" else ""
+    notes.append(
+        f"95 % intervals: block-sandwich covariance over {n_blocks} blocks of {block_s:g} s "
+        f"(t, {dof} dof) plus the sampling term {sampling}{gate}"
+    )
+    return notes
 
 
 def _noise_sum(obs: AdaptiveObserver) -> np.ndarray:
