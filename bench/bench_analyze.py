@@ -88,7 +88,7 @@ def _station(material: str):
 
 def write_log(job: tuple[str, int, str, dict[str, Any]]) -> str:
     """One synthetic press log (see the module docstring)."""
-    from catchctl.devices.protocol import SensorFrame
+    from catchctl.core.frames import SensorFrame
     from catchctl.recording import schemas
     from catchctl.recording.writer import RunRecorder
 

@@ -421,7 +421,7 @@ def test_many_trials_and_four_times_report_what_is_not_computable(tmp_path):
 def test_a_log_written_out_of_time_order_is_read_in_log_time_order(tmp_path):
     """Frames written late (allowed by the recorder) are put back in time order; this log
     has no station record, so the taxel positions come from the reference points."""
-    from catchctl.devices.protocol import SensorFrame
+    from catchctl.core.frames import SensorFrame
 
     rng = np.random.default_rng(3)
     yz = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [-2.0, 0.0], [0.0, -2.0], [2.0, 2.0]])

@@ -18,9 +18,9 @@ from emulators import make_layout, make_station_config
 from emulators.paxini_board import HighSpeedBoardEmulator, SerialConverterEmulator
 from emulators.realman_sdk import install
 
+from catchctl.core.commands import DepthCommand
 from catchctl.devices.hardware import HardwareStation
 from catchctl.devices.paxini import PaxiniTactile, taxel_order
-from catchctl.devices.protocol import DepthCommand
 from catchctl.devices.safety import GuardedStation
 from catchctl.errors import DeviceError
 

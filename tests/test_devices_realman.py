@@ -18,10 +18,11 @@ import pytest
 from emulators import BASE_STATION, make_layout, make_station_config
 from emulators.realman_sdk import FakeController, install, make_module
 
+from catchctl.core.commands import DepthCommand, ForceCommand
 from catchctl.devices import hardware
 from catchctl.devices.hardware import HardwareStation, check_station, require_hardware_sdks
 from catchctl.devices.paxini import TactileReading, TactileStats
-from catchctl.devices.protocol import DepthCommand, ForceCommand, Station
+from catchctl.devices.protocol import Station
 from catchctl.devices.realman import (
     RETURN_CODES,
     RealmanArm,

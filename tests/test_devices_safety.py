@@ -9,16 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from catchctl.devices.protocol import (
-    CHANNEL_RESULTANT,
-    CHANNEL_TAXELS,
-    DepthCommand,
-    ForceCommand,
-    SensorFrame,
-    Station,
-    StationInfo,
-    TaxelLayout,
-)
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import CHANNEL_RESULTANT, CHANNEL_TAXELS, StationInfo
+from catchctl.devices.protocol import Station
 from catchctl.devices.safety import GuardedStation, SafetyLimits, WorkspaceBox
 from catchctl.errors import DeviceError, InputError, SafetyStop
 

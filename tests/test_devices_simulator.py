@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from catchctl.devices.protocol import DepthCommand, ForceCommand, Station
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.devices.protocol import Station
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig, force_patch
 from catchctl.errors import DeviceError
 

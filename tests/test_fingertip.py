@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from catchctl.devices.protocol import DepthCommand
+from catchctl.core.commands import DepthCommand
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
 from catchctl.model.templates import SphereTip

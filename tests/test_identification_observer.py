@@ -124,7 +124,7 @@ def test_gradient_gain_follows_the_paper_law(rng):
 
 def _plant_frames(theta_vec, grid, times, traction):
     """Noise-free field frames of the plant (BDF2, 1 ms) driven by a traction program."""
-    from catchctl.devices.protocol import SensorFrame
+    from catchctl.core.frames import SensorFrame
     from catchctl.model.material import Theta
     from catchctl.model.plant import ViscoelasticPlant
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from catchctl.devices.protocol import SensorFrame
+from catchctl.core.frames import SensorFrame
 from catchctl.errors import CalibrationError
 from catchctl.identification.regressor import FieldRegressor, estimate_taxel_noise
 from catchctl.model.laplacian import face_source_scale, laplacian, pack

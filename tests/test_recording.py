@@ -28,13 +28,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 import catchctl
-from catchctl.devices.protocol import (
-    DepthCommand,
-    ForceCommand,
-    SensorFrame,
-    StationInfo,
-    TaxelLayout,
-)
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import StationInfo
 from catchctl.errors import InputError, LogFormatError, SafetyStop
 from catchctl.model.grid import rectangle_grid
 from catchctl.recording import schemas
@@ -504,7 +501,9 @@ KILLED_WRITER = textwrap.dedent(
     import sys, time
     import numpy as np
     sys.path.insert(0, sys.argv[2])
-    from catchctl.devices.protocol import SensorFrame, StationInfo, TaxelLayout
+    from catchctl.core.frames import SensorFrame
+    from catchctl.core.layouts import TaxelLayout
+    from catchctl.core.station import StationInfo
     from catchctl.recording.writer import RunRecorder
 
     n = 127

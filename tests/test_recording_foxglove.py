@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from catchctl.devices.protocol import SensorFrame, StationInfo, TaxelLayout
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import StationInfo
 from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
 

@@ -14,7 +14,8 @@ from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 from scipy.stats import norm
 
-from catchctl.devices.protocol import CHANNEL_FIELD, TaxelLayout
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import CHANNEL_FIELD
 from catchctl.errors import InputError
 from catchctl.model.grid import disk_grid, rectangle_grid
 from catchctl.sensing.layout import (

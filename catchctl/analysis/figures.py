@@ -19,8 +19,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from catchctl.analysis.tables import QUANTITIES, Table2, table2
+from catchctl.core.files import atomic_write_bytes
 from catchctl.errors import InputError
-from catchctl.runtime.files import atomic_write_bytes
 
 __all__ = ["plot_contact_area", "plot_force_traces", "plot_metrics_over_time"]
 

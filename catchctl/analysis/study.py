@@ -14,7 +14,7 @@ The steps, each a function:
    Holm-adjusted paired t-tests between the sample times
    (:func:`~catchctl.analysis.rmanova.posthoc_paired`). Every cell that is missing, and
    what it removes from which test, becomes a note.
-3. :func:`write_outputs`: the files, each written atomically (:mod:`catchctl.runtime.files`).
+3. :func:`write_outputs`: the files, each written atomically (:mod:`catchctl.core.files`).
 
 **Trial numbering** (the ANOVA's subject): the ``trial`` a run recorded in its metadata
 (``catchctl batch`` sets it) when every run of a group has a distinct one; otherwise the
@@ -56,8 +56,8 @@ from catchctl.analysis.rmanova import (
     rm_anova,
 )
 from catchctl.analysis.tables import Table2, load_paper_table2, material_key, table2
+from catchctl.core.files import atomic_write_text
 from catchctl.errors import InputError
-from catchctl.runtime.files import atomic_write_text
 
 __all__ = [
     "ANOVA_DVS",

@@ -7,7 +7,7 @@ carries, for the materials that the paper also reports, the paper's values besid
 measured ones (from the shipped copy ``data/table2_paper.csv``). Material names match
 after normalisation (case, spaces, punctuation): "Silicone (40A)" is "silicone-40a".
 
-Writers are atomic (:mod:`catchctl.runtime.files`: a temporary file in the target folder,
+Writers are atomic (:mod:`catchctl.core.files`: a temporary file in the target folder,
 then ``os.replace``).
 """
 
@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from catchctl.core.files import atomic_write_text
 from catchctl.errors import InputError
-from catchctl.runtime.files import atomic_write_text
 
 __all__ = [
     "QUANTITIES",

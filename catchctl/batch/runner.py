@@ -560,7 +560,7 @@ def run_batch(
 
 
 def _copy_protocol(plan: Plan) -> None:
-    from catchctl.runtime.files import atomic_write_text
+    from catchctl.core.files import atomic_write_text
 
     target = plan.out / "protocol.toml"
     if plan.text and (not target.exists() or target.read_text("utf-8") != plan.text):

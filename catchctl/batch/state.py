@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from catchctl.batch.plan import Plan, RunSpec
+from catchctl.core.files import atomic_write_text
 from catchctl.errors import CatchctlError, InputError
-from catchctl.runtime.files import atomic_write_text
 
 __all__ = [
     "MARKER",

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from catchctl.batch.state import MARKER
+from catchctl.core.files import atomic_write_text
 from catchctl.errors import CatchctlError
-from catchctl.runtime.files import atomic_write_text
 
 __all__ = ["calibration_file", "execute_run", "worker_init"]
 

@@ -34,16 +34,11 @@ from typing import Any
 
 import numpy as np
 
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import CHANNEL_RESULTANT, CHANNEL_TAXELS, StationInfo
 from catchctl.devices.paxini import PaxiniTactile, TactileReading, resolve_layout
-from catchctl.devices.protocol import (
-    CHANNEL_RESULTANT,
-    CHANNEL_TAXELS,
-    DepthCommand,
-    ForceCommand,
-    SensorFrame,
-    StationInfo,
-    TaxelLayout,
-)
 from catchctl.devices.realman import RealmanArm
 from catchctl.devices.station_config import StationConfig
 from catchctl.errors import CatchctlError, DeviceError, InputError, SafetyStop

@@ -12,7 +12,7 @@ Two boards, two ways of getting frames:
   :meth:`~paxini_sdk.boards.serial_converter.SingleSensorBoard.read_distributed_force`.
 
 Either way a reader thread turns frames into :class:`TactileReading` (normal force per
-taxel in N, in the order of the :class:`~catchctl.devices.protocol.TaxelLayout`, zeroed).
+taxel in N, in the order of the :class:`~catchctl.core.layouts.TaxelLayout`, zeroed).
 A frame with a bad checksum or shape is counted in :class:`TactileStats` and skipped; a
 disconnect, or no valid frame for ``timeout_s``, ends the thread and sets
 :attr:`PaxiniTactile.fault` with the reason (the station turns that into a safe stop).
@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from catchctl.devices.protocol import TaxelLayout
+from catchctl.core.layouts import TaxelLayout
 from catchctl.devices.station_config import BOARD_HIGH_SPEED, BOARD_SERIAL_CONVERTER, TactileConfig
 from catchctl.errors import DeviceError, InputError
 from catchctl.sensing.tare import apply_tare, tare_offsets, taxel_resultant

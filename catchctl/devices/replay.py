@@ -15,14 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from catchctl.devices.frames import FrameLatch
-from catchctl.devices.protocol import (
-    DepthCommand,
-    ForceCommand,
-    SensorFrame,
-    StationInfo,
-    TaxelLayout,
-)
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import StationInfo
+from catchctl.devices.latch import FrameLatch
 from catchctl.errors import DeviceError, LogFormatError
 from catchctl.recording.reader import open_run
 

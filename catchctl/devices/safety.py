@@ -31,13 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from catchctl.devices.protocol import (
-    DepthCommand,
-    ForceCommand,
-    SensorFrame,
-    Station,
-    StationInfo,
-)
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.core.station import StationInfo
+from catchctl.devices.protocol import Station
 from catchctl.errors import CatchctlError, InputError, SafetyStop
 
 __all__ = ["GuardedStation", "SafetyLimits", "WorkspaceBox"]

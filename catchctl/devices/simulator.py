@@ -12,7 +12,7 @@ up and tares exactly as the hardware driver does
 (:mod:`catchctl.sensing.tare`), and frames follow the preset's clock: sampled at
 ``k / rate`` plus jitter (to the plant step), delivered ``latency`` later, a fraction
 ``drop_probability`` lost (their ``seq`` skipped). Every frame carries the plant's truth
-at its sampling instant (:class:`~catchctl.devices.protocol.GroundTruth`). The noise,
+at its sampling instant (:class:`~catchctl.core.frames.GroundTruth`). The noise,
 the clock and the baselines draw from three streams spawned from ``seed``.
 
 Without a preset the station keeps its former sensor for the callers that build it
@@ -29,17 +29,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from catchctl.devices.frames import FrameLatch
-from catchctl.devices.protocol import (
-    CHANNEL_FIELD,
-    CHANNEL_RESULTANT,
-    CHANNEL_TAXELS,
-    DepthCommand,
-    ForceCommand,
-    GroundTruth,
-    SensorFrame,
-    StationInfo,
-)
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import GroundTruth, SensorFrame
+from catchctl.core.station import CHANNEL_FIELD, CHANNEL_RESULTANT, CHANNEL_TAXELS, StationInfo
+from catchctl.devices.latch import FrameLatch
 from catchctl.errors import DeviceError, InputError
 from catchctl.model.material import Material
 from catchctl.model.plant import ViscoelasticPlant

@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from scipy import stats
 from scipy.optimize import least_squares
 
-from catchctl.devices.protocol import SensorFrame
+from catchctl.core.frames import SensorFrame
 from catchctl.errors import CalibrationError
 from catchctl.identification.filters import foh_weights
 from catchctl.model.grid import Grid

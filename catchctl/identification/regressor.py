@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
-from catchctl.devices.protocol import SensorFrame
+from catchctl.core.frames import SensorFrame
 from catchctl.errors import CalibrationError
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale, laplacian, node_index

@@ -30,7 +30,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.interfaces import Nodetype
 from rosbags.typesys.store import Typestore
 
-from catchctl.devices.protocol import SensorFrame
+from catchctl.core.frames import SensorFrame
 from catchctl.errors import InputError, LogFormatError
 from catchctl.recording import schemas
 

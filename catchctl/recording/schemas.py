@@ -84,7 +84,7 @@ REPORT_ATTACHMENT = "report.png"
 FRAME_ID = "catchctl_contact"
 """Frame of every stamped message: origin at the fingertip centre at first contact,
 +x along the pressing direction (into the sample), y and z on the contact plane as in
-:class:`catchctl.devices.protocol.TaxelLayout`; mm."""
+:class:`catchctl.core.layouts.TaxelLayout`; mm."""
 
 TOPIC_WRENCH = "/catchctl/sensor/wrench"
 TOPIC_TAXELS = "/catchctl/sensor/taxels"

@@ -32,7 +32,9 @@ import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 import catchctl
-from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, StationInfo
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.core.station import StationInfo
 from catchctl.errors import InputError, SafetyStop
 from catchctl.recording import schemas
 from catchctl.units import UNIT_SYSTEM, UNITS

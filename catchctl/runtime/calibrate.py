@@ -31,12 +31,11 @@ from typing import Any
 import numpy as np
 
 import catchctl
-from catchctl.devices.protocol import (
-    ForceCommand,
-    SensorFrame,
-    Station,
-    TaxelLayout,
-)
+from catchctl.core.commands import ForceCommand
+from catchctl.core.files import atomic_write_bytes
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.devices.protocol import Station
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import (
     CalibrationError,
@@ -95,7 +94,6 @@ from catchctl.runtime.calibration_file import (
     write_calibration,
 )
 from catchctl.runtime.checks import SEED_MAX, check_float, check_int
-from catchctl.runtime.files import atomic_write_bytes
 from catchctl.runtime.open_loop import CONTROL_DT_S
 from catchctl.runtime.outputs import check_output_dir
 from catchctl.runtime.plausible import check_material

@@ -1,6 +1,6 @@
 """The calibration file that ``catchctl calibrate`` writes and ``press --calibration`` reads.
 
-TOML, written atomically (:mod:`catchctl.runtime.files`): a file is either the previous
+TOML, written atomically (:mod:`catchctl.core.files`): a file is either the previous
 calibration or the complete new one. A calibration is never silently overwritten
 (:func:`keep_previous`): the file already at the path is kept beside it as
 ``<stem>.<its UTC modification time>.toml`` (hard-linked, so that the path never lacks a
@@ -49,9 +49,9 @@ from typing import Any
 
 import tomli_w
 
+from catchctl.core.files import atomic_write_text
 from catchctl.errors import InputError, MaterialError
 from catchctl.model.material import Theta
-from catchctl.runtime.files import atomic_write_text
 from catchctl.runtime.plausible import check_theta
 from catchctl.units import UNITS
 

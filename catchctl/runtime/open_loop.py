@@ -9,7 +9,9 @@ import numpy as np
 import pandas as pd
 
 from catchctl.analysis.metrics import hull_area
-from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, Station
+from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.devices.protocol import Station
 from catchctl.errors import InputError
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 

@@ -25,7 +25,9 @@ from catchctl.control.press_controller import (
     PressTargets,
     force_profile,
 )
-from catchctl.devices.protocol import SensorFrame, TaxelLayout
+from catchctl.core.files import atomic_write_bytes, atomic_write_text
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
 from catchctl.errors import InputError, OutputError
 from catchctl.materials import resolve_material
 from catchctl.model.material import Material, Theta
@@ -33,7 +35,6 @@ from catchctl.model.templates import parse_template
 from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
 from catchctl.runtime.checks import check_float
-from catchctl.runtime.files import atomic_write_bytes, atomic_write_text
 from catchctl.runtime.plausible import check_material, check_theta
 from catchctl.runtime.press_config import (
     DEFAULT_GAINS,

@@ -18,7 +18,9 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from catchctl.control.press_controller import ControlOutput, PressController
-from catchctl.devices.protocol import DepthCommand, SensorFrame, Station
+from catchctl.core.commands import DepthCommand
+from catchctl.core.frames import SensorFrame
+from catchctl.devices.protocol import Station
 from catchctl.errors import CatchctlError, InputError, SafetyStop
 
 __all__ = ["ProgressBar", "ProgressLines", "RunOutcome", "Subscriber", "run_press_loop", "stamp"]

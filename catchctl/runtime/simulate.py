@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from catchctl.analysis.ramp_hold import RampHoldFit, fit_ramp_hold
-from catchctl.devices.protocol import DepthCommand, ForceCommand
+from catchctl.core.commands import DepthCommand, ForceCommand
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
 from catchctl.materials import resolve_material

@@ -2,9 +2,9 @@
 
 :mod:`catchctl.sensing.layout` turns the vendor's 3-D taxel coordinates (PX6AX-GEN3-DP-M2826,
 shipped in ``data/`` with its attribution) into a
-:class:`~catchctl.devices.protocol.TaxelLayout`; :mod:`catchctl.sensing.sensor_model`
+:class:`~catchctl.core.layouts.TaxelLayout`; :mod:`catchctl.sensing.sensor_model`
 samples the plant's contact face at the taxels and produces
-:class:`~catchctl.devices.protocol.SensorFrame` objects (model.md §2). Import the
+:class:`~catchctl.core.frames.SensorFrame` objects (model.md §2). Import the
 submodules directly.
 """
 

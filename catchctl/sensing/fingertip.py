@@ -27,7 +27,7 @@ import math
 import numpy as np
 from scipy import sparse
 
-from catchctl.devices.protocol import TaxelLayout
+from catchctl.core.layouts import TaxelLayout
 from catchctl.errors import InputError
 from catchctl.sensing.contact_area import TaxelTriangulation
 from catchctl.sensing.presets import FingertipParams

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import ConvexHull, QhullError, Voronoi, cKDTree
 
-from catchctl.devices.protocol import TaxelLayout
+from catchctl.core.layouts import TaxelLayout
 from catchctl.errors import InputError
 
 __all__ = [

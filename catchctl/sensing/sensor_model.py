@@ -3,7 +3,7 @@
 Pure numerics (model.md §2): no I/O, no clock; randomness only through a passed
 ``numpy.random.Generator``. Given the contact face's compression ``φ`` (mm) and contact
 traction ``t`` (N/mm²) on the grid's face nodes, :meth:`SensorModel.sample` returns the
-:class:`~catchctl.devices.protocol.SensorFrame` the fingertip would report.
+:class:`~catchctl.core.frames.SensorFrame` the fingertip would report.
 
 Per-taxel force
     The integral of the traction over the taxel's tributary cell (its Voronoi cell on the
@@ -39,13 +39,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import sparse
 
-from catchctl.devices.protocol import (
-    CHANNEL_FIELD,
-    CHANNEL_RESULTANT,
-    CHANNEL_TAXELS,
-    SensorFrame,
-    TaxelLayout,
-)
+from catchctl.core.frames import SensorFrame
+from catchctl.core.layouts import TaxelLayout
+from catchctl.core.station import CHANNEL_FIELD, CHANNEL_RESULTANT, CHANNEL_TAXELS
 from catchctl.errors import InputError
 from catchctl.model.grid import Grid
 from catchctl.sensing.layout import clip_polygon, voronoi_cells

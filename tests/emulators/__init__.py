@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from catchctl.devices.protocol import TaxelLayout
+from catchctl.core.layouts import TaxelLayout
 from catchctl.devices.station_config import StationConfig, parse_station_config
 
 __all__ = ["BASE_STATION", "make_layout", "make_station_config"]

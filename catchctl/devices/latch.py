@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from catchctl.devices.protocol import SensorFrame
+from catchctl.core.frames import SensorFrame
 
 __all__ = ["FrameLatch"]
 
