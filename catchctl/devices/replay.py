@@ -13,15 +13,13 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
-
 from catchctl.core.commands import DepthCommand, ForceCommand
 from catchctl.core.frames import SensorFrame
-from catchctl.core.layouts import TaxelLayout
 from catchctl.core.station import StationInfo
 from catchctl.devices.latch import FrameLatch
 from catchctl.errors import DeviceError, LogFormatError
 from catchctl.recording.reader import open_run
+from catchctl.recording.station_record import decode_layout
 
 __all__ = ["ReplayStation"]
 
@@ -46,14 +44,7 @@ class ReplayStation:
         station = self._log.station
         if not station or "taxels" not in station:
             raise LogFormatError(f"{self.path}: no station record: cannot replay it")
-        tax = station["taxels"]
-        layout = TaxelLayout(
-            name=str(tax["name"]),
-            positions_mm=np.asarray(tax["positions_mm"], dtype=float),
-            heights_mm=np.asarray(tax["heights_mm"], dtype=float),
-            areas_mm2=np.asarray(tax["areas_mm2"], dtype=float),
-            indices=np.asarray(tax["indices"]),
-        )
+        layout = decode_layout(station, str(self.path))
         run = self._log.run
         self._info = StationInfo(
             name=f"replay of {self.path.name}",

@@ -37,6 +37,7 @@ from catchctl.core.frames import SensorFrame
 from catchctl.core.station import StationInfo
 from catchctl.errors import InputError, SafetyStop
 from catchctl.recording import schemas
+from catchctl.recording.station_record import encode_station
 from catchctl.units import UNIT_SYSTEM, UNITS
 
 __all__ = ["RunRecorder", "encode_metadata"]
@@ -72,27 +73,6 @@ def encode_metadata(record: Mapping[str, Any]) -> dict[str, str]:
     return {
         str(key): json.dumps(value, default=_jsonable, ensure_ascii=False)
         for key, value in record.items()
-    }
-
-
-def _station_record(info: StationInfo) -> dict[str, Any]:
-    layout = info.taxels
-    grid = info.grid
-    return {
-        "name": info.name,
-        "channels": list(info.channels),
-        "frame_rate_hz": info.frame_rate_hz,
-        "commands": [c.__name__ for c in info.commands],
-        "taxels": {
-            "name": layout.name,
-            "count": layout.count,
-            "positions_mm": layout.positions_mm,
-            "heights_mm": layout.heights_mm,
-            "areas_mm2": layout.areas_mm2,
-            "indices": layout.indices,
-        },
-        "grid": grid.describe() if hasattr(grid, "describe") else grid,
-        "metadata": info.metadata,
     }
 
 
@@ -205,7 +185,7 @@ class RunRecorder:
         # encoded before the file exists: bad metadata leaves no half-made log behind
         records = [(schemas.METADATA_RUN, encode_metadata(run))]
         if station is not None:
-            records.append((schemas.METADATA_STATION, encode_metadata(_station_record(station))))
+            records.append((schemas.METADATA_STATION, encode_metadata(encode_station(station))))
 
         self._closed = False
         self._schema_ids: dict[str, int] = {}

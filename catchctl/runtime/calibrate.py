@@ -83,10 +83,11 @@ from catchctl.identification.observer import (
 from catchctl.identification.persistence import PEReport, diagnose, pe_report
 from catchctl.identification.regressor import FieldRegressor, estimate_taxel_noise
 from catchctl.materials import resolve_material
-from catchctl.model.grid import Grid, column_grid, disk_grid, rectangle_grid
+from catchctl.model.grid import Grid
 from catchctl.model.material import Material, Theta
 from catchctl.recording import schemas
 from catchctl.recording.reader import open_run
+from catchctl.recording.station_record import decode_grid, decode_layout
 from catchctl.recording.writer import RunRecorder
 from catchctl.runtime.calibration_file import (
     CalibrationRecord,
@@ -496,36 +497,6 @@ def _check_outputs(cfg: CalibrateConfig, cal_path: Path) -> None:
 # ---- runs -------------------------------------------------------------------------------
 
 
-def _grid_from_record(record: dict[str, Any], where: str) -> Grid:
-    try:
-        kind = record["cross_section"]
-        depth, nx = float(record["depth_mm"]), int(record["nx"])
-        if kind == "rectangle":
-            w, h = (float(v) for v in record["size_mm"])
-            return rectangle_grid(depth, w, h, nx, int(record["ny"]), int(record["nz"]))
-        if kind == "disk":
-            return disk_grid(depth, float(record["size_mm"][0]), nx, int(record["ny"]))
-        if kind == "column":
-            return column_grid(depth, nx)
-    except (KeyError, TypeError, ValueError, IndexError):
-        pass
-    raise LogFormatError(f"{where}: the log does not describe its grid")
-
-
-def _layout_from_record(record: dict[str, Any], where: str) -> TaxelLayout:
-    try:
-        t = record["taxels"]
-        return TaxelLayout(
-            str(t["name"]),
-            np.asarray(t["positions_mm"], dtype=float),
-            np.asarray(t["heights_mm"], dtype=float),
-            np.asarray(t["areas_mm2"], dtype=float),
-            np.asarray(t["indices"], dtype=int),
-        )
-    except (KeyError, TypeError, ValueError):
-        raise LogFormatError(f"{where}: the log does not describe its taxel layout") from None
-
-
 def load_replay(path: Path, material: Material) -> RunData:
     """Read a recorded run for stacking.
 
@@ -551,8 +522,8 @@ def load_replay(path: Path, material: Material) -> RunData:
     station = log.station
     if not station:
         raise LogFormatError(f"{path}: the log does not describe its station")
-    grid = _grid_from_record(station.get("grid") or {}, str(path))
-    layout = _layout_from_record(station, str(path))
+    grid = decode_grid(station, str(path))
+    layout = decode_layout(station, str(path))
     frames = list(log.frames())
     if len(frames) < 10:
         raise LogFormatError(f"{path}: only {len(frames)} frames; not enough to calibrate")
