@@ -1,18 +1,14 @@
-"""FTE, sampling, hulls, matching and CDE against hand-made sets with known answers."""
+"""Hulls, matching and CDE against hand-made sets with known answers."""
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from catchctl.analysis.metrics import (
-    SAMPLE_TIMES_S,
     cde,
-    fte,
-    fte_at,
     hull_area,
     match_points,
     project_to_plane,
-    sample_at,
 )
 from catchctl.errors import InputError
 
@@ -22,53 +18,6 @@ SQUARE = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
 def regular_polygon_area(m: int, r: float) -> float:
     """Area of a regular m-gon inscribed in a circle of radius r."""
     return 0.5 * m * r * r * np.sin(2 * np.pi / m)
-
-
-# --------------------------------------------------------------------------- sampling, FTE
-
-
-def test_sample_at_linear_is_exact_for_a_linear_signal():
-    t = np.linspace(0.0, 20.0, 1201)  # 60 Hz
-    y = 0.3 * t - 1.0
-    got = sample_at(t, y)
-    np.testing.assert_allclose(got, 0.3 * np.array(SAMPLE_TIMES_S) - 1.0, rtol=0, atol=1e-12)
-
-
-def test_sample_at_nearest_previous_and_outside_span():
-    t = np.array([0.0, 1.0, 2.0, 3.0])
-    y = np.array([10.0, 11.0, 12.0, 13.0])
-    q = [0.4, 0.6, 2.99, 3.5, -0.1]
-    np.testing.assert_array_equal(sample_at(t, y, q, "nearest"), [10, 11, 13, np.nan, np.nan])
-    np.testing.assert_array_equal(sample_at(t, y, q, "previous"), [10, 10, 12, np.nan, np.nan])
-    np.testing.assert_allclose(sample_at(t, y, [1.25], "linear"), [11.25])
-
-
-def test_sample_at_carries_trailing_axes():
-    t = np.array([0.0, 2.0])
-    v = np.array([[0.0, 10.0], [2.0, 30.0]])
-    np.testing.assert_allclose(sample_at(t, v, [1.0]), [[1.0, 20.0]])
-
-
-def test_sample_at_rejects_unsorted_times():
-    with pytest.raises(InputError):
-        sample_at([0.0, 2.0, 1.0], [1.0, 2.0, 3.0], [1.0])
-
-
-def test_fte_is_absolute_error():
-    assert fte(5.0, 4.55) == pytest.approx(0.45)
-    assert fte(5.0, 5.3) == pytest.approx(0.3)
-    np.testing.assert_allclose(fte(np.array([1.0, 2.0]), np.array([1.5, 1.0])), [0.5, 1.0])
-
-
-def test_fte_at_against_closed_form_first_order_response():
-    # A first-order force response to a 5 N step: F(t) = 5 (1 − e^{−t/τ}).
-    tau, target = 3.0, 5.0
-    t = np.linspace(0.0, 20.0, 20001)
-    f = target * (1 - np.exp(-t / tau))
-    expected = target * np.exp(-np.array(SAMPLE_TIMES_S) / tau)
-    np.testing.assert_allclose(fte_at(t, f, target), expected, atol=1e-6)
-    # a target trace on the same time base gives the same
-    np.testing.assert_allclose(fte_at(t, f, np.full_like(t, target)), expected, atol=1e-6)
 
 
 # --------------------------------------------------------------------------- hulls

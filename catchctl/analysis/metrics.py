@@ -1,7 +1,8 @@
 """The paper's two performance metrics: force tracking error and the dual-validation index.
 
 * **FTE** (N): ``|F_target − F_actual|`` of the resultant force at the sample times,
-  by default ``t = 5, 9, 13, 17 s`` (paper, Table II and §V-B).
+  by default ``t = 5, 9, 13, 17 s`` (paper, Table II and §V-B), read in the first frame
+  at or after each (:func:`catchctl.analysis.run_metrics.sample_metrics`).
 * **CDE** (paper §V-C, "dual-validation index"):
   ``ε_total = α·ε_dist + β·ε_area`` with ``α = 0.4``, ``β = 0.6``, where ``ε_dist`` (mm)
   is the quadratic mean of ``p_i^r − p_i^a`` over the reference points and
@@ -22,7 +23,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from scipy.spatial import ConvexHull, KDTree, QhullError
@@ -36,12 +36,9 @@ __all__ = [
     "Matching",
     "PlaneProjection",
     "cde",
-    "fte",
-    "fte_at",
     "hull_area",
     "match_points",
     "project_to_plane",
-    "sample_at",
 ]
 
 SAMPLE_TIMES_S: tuple[float, ...] = (5.0, 9.0, 13.0, 17.0)
@@ -53,100 +50,6 @@ CDE_WEIGHTS: tuple[float, float] = (0.4, 0.6)
 # Relative size of the second singular value below which a point set counts as
 # collinear: Qhull would either fail or return a sliver whose area is rounding noise.
 _COLLINEAR_RTOL = 1e-9
-
-
-# --------------------------------------------------------------------------- sampling
-
-
-def sample_at(
-    t: np.ndarray | Sequence[float],
-    values: np.ndarray | Sequence[float],
-    times: Sequence[float] | np.ndarray = SAMPLE_TIMES_S,
-    method: Literal["linear", "nearest", "previous"] = "linear",
-) -> np.ndarray:
-    """Values of a sampled signal at given times.
-
-    Parameters
-    ----------
-    t : array_like, shape (n,)
-        Sample times, s, strictly increasing.
-    values : array_like, shape (n, ...)
-        Samples; trailing axes (e.g. per-taxel values) are carried along.
-    times : array_like, shape (m,)
-        Query times, s (default :data:`SAMPLE_TIMES_S`).
-    method : {"linear", "nearest", "previous"}
-        ``linear`` interpolates between the two neighbouring samples; ``nearest`` takes
-        the closest sample (ties go to the earlier one); ``previous`` holds the last
-        sample at or before the query time (what a real-time loop knew at that time).
-
-    Returns
-    -------
-    ndarray, shape (m, ...)
-        NaN where a query time lies outside ``[t[0], t[-1]]``: the signal is not
-        extrapolated.
-    """
-    tt = np.asarray(t, dtype=float)
-    vv = np.asarray(values, dtype=float)
-    q = np.atleast_1d(np.asarray(times, dtype=float))
-    if tt.ndim != 1 or tt.size == 0:
-        raise InputError("sample_at: t must be a non-empty 1-D array of times")
-    if vv.shape[:1] != tt.shape:
-        raise InputError(
-            f"sample_at: values has {vv.shape[0] if vv.ndim else 0} samples, t has {tt.size}"
-        )
-    if tt.size > 1 and not np.all(np.diff(tt) > 0):
-        raise InputError("sample_at: sample times must be strictly increasing")
-    flat = vv.reshape(tt.size, -1)
-    out = np.full((q.size, flat.shape[1]), np.nan)
-    inside = (q >= tt[0]) & (q <= tt[-1])
-    qi = q[inside]
-    if method == "linear":
-        for j in range(flat.shape[1]):
-            out[inside, j] = np.interp(qi, tt, flat[:, j])
-    elif method in ("nearest", "previous"):
-        right = np.searchsorted(tt, qi, side="right")  # first sample after qi
-        prev = np.clip(right - 1, 0, tt.size - 1)
-        if method == "nearest":
-            nxt = np.clip(right, 0, tt.size - 1)
-            take_next = (tt[nxt] - qi) < (qi - tt[prev])
-            idx = np.where(take_next, nxt, prev)
-        else:
-            idx = prev
-        out[inside] = flat[idx]
-    else:
-        raise InputError(f"sample_at: unknown method {method!r} (linear, nearest, previous)")
-    return out.reshape((q.size, *vv.shape[1:]))
-
-
-# --------------------------------------------------------------------------- FTE
-
-
-def fte(target_n: float | np.ndarray, actual_n: float | np.ndarray) -> float | np.ndarray:
-    """Force tracking error ``|F_target − F_actual|``, N (paper Table II, note 1).
-
-    Broadcasts; returns a float for scalar input.
-    """
-    err = np.abs(np.asarray(target_n, dtype=float) - np.asarray(actual_n, dtype=float))
-    return float(err) if err.ndim == 0 else err
-
-
-def fte_at(
-    t: np.ndarray | Sequence[float],
-    actual_n: np.ndarray | Sequence[float],
-    target_n: float | np.ndarray | Sequence[float],
-    times: Sequence[float] | np.ndarray = SAMPLE_TIMES_S,
-    method: Literal["linear", "nearest", "previous"] = "linear",
-) -> np.ndarray:
-    """FTE of a resultant-force trace at the sample times, N.
-
-    ``target_n`` is a constant or a trace on the same ``t``; both are sampled with
-    :func:`sample_at` (NaN outside the recorded span).
-    """
-    actual = sample_at(t, actual_n, times, method)
-    target = np.asarray(target_n, dtype=float)
-    if target.ndim == 0:
-        return np.abs(target - actual)
-    return np.abs(sample_at(t, target, times, method) - actual)
 
 
 # --------------------------------------------------------------------------- hulls

@@ -365,16 +365,6 @@ class RealmanArm:
         """True while the servo thread runs."""
         return self._servo is not None and self._servo.is_alive()
 
-    @property
-    def sent_depth_mm(self) -> float:
-        """Depth of the last pose sent (or reached by a planned move), mm."""
-        return self._sent
-
-    @property
-    def measured_depth_mm(self) -> float | None:
-        """Depth from the latest arm state read by the servo thread, mm."""
-        return self._measured
-
     def ee_depth_mm(self) -> float:
         """The depth a frame reports: measured if ``ee_depth_source == "state"``."""
         if self.ee_depth_source == "state" and self._measured is not None:

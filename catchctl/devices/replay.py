@@ -74,11 +74,6 @@ class ReplayStation:
         """What the recorded station was."""
         return self._info
 
-    @property
-    def source_run(self) -> dict:
-        """The recorded run's metadata."""
-        return self._log.run
-
     def stage(self) -> None:
         """Rewind to the first frame; station time 0."""
         self._frames = iter(self._log.frames(with_field=True))

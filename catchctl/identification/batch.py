@@ -118,11 +118,6 @@ class BatchResult:
         """95 % intervals, shape (4, 2)."""
         return np.stack([self.theta - self.halfwidth, self.theta + self.halfwidth], axis=1)
 
-    def relative_halfwidth(self) -> np.ndarray:
-        """Half-width over ``|θ̂|`` (inf where θ̂ = 0)."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.theta != 0, self.halfwidth / np.abs(self.theta), np.inf)
-
 
 _KEYS = ("gram", "score", "yy", "rows", "noise")
 

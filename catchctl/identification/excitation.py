@@ -118,11 +118,6 @@ class ExcitationProgram:
         """Start of the identification window: after the fade-in for ``constant``, else 0."""
         return self.ramp_s if self.kind == "constant" else 0.0
 
-    @property
-    def peak_n(self) -> float:
-        """Largest force the program asks for, N."""
-        return self.high_n
-
     def describe(self) -> dict[str, object]:
         """Plain data for logs."""
         d = asdict(self)

@@ -57,7 +57,6 @@ __all__ = [
     "TOPIC_TRUE_WRENCH",
     "TOPIC_WRENCH",
     "MessageFactory",
-    "field_names",
     "message_definition",
     "message_factory",
     "msg_text",
@@ -245,11 +244,6 @@ def message_definition(typename: str) -> str:
         package, name = _split(dep)
         parts.append(f"{_SEPARATOR}\nMSG: {package}/{name}\n{msg_text(dep).rstrip(chr(10))}")
     return "\n".join(parts) + "\n"
-
-
-def field_names(typename: str) -> tuple[str, ...]:
-    """Top-level field names of a shipped type, in definition order."""
-    return tuple(name for name, _ in _fielddefs(typename)[1])
 
 
 def typestore_from_definitions(definitions: Iterable[tuple[str, str]]) -> Typestore:

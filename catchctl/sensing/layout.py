@@ -43,7 +43,6 @@ __all__ = [
     "PAD_FIT_HEIGHT_MM",
     "SphereFit",
     "clip_polygon",
-    "describe_layout",
     "fit_pad_sphere",
     "layout_from_points",
     "load_m2826_layout",
@@ -345,35 +344,3 @@ def fit_pad_sphere(
     The simulator's spherical fingertip template uses it.
     """
     return pad_sphere(layout, max_height_mm=max_height_mm).radius_mm
-
-
-def describe_layout(layout: TaxelLayout) -> dict[str, Any]:
-    """Plain-data summary of a layout (for logs, metadata and docs)."""
-    nn3 = taxel_spacing_mm(layout)
-    nn2 = taxel_spacing_mm(layout, projected=True)
-    lo, hi = layout.positions_mm.min(axis=0), layout.positions_mm.max(axis=0)
-    sphere = pad_sphere(layout)
-    whole = pad_sphere(layout, max_height_mm=None)
-    return {
-        "name": layout.name,
-        "taxels": layout.count,
-        "nn_spacing_mm": {
-            "min": float(nn3.min()),
-            "median": float(np.median(nn3)),
-            "max": float(nn3.max()),
-        },
-        "nn_spacing_projected_mm": {
-            "min": float(nn2.min()),
-            "median": float(np.median(nn2)),
-            "max": float(nn2.max()),
-        },
-        "footprint_mm": [float(hi[0] - lo[0]), float(hi[1] - lo[1])],
-        "footprint_area_mm2": float(layout.areas_mm2.sum()),
-        "footprint_radius_mm": float(np.sqrt(layout.areas_mm2.sum() / np.pi)),
-        "max_height_mm": float(layout.heights_mm.max()),
-        "sphere_radius_mm": sphere.radius_mm,
-        "sphere_rms_mm": sphere.rms_mm,
-        "sphere_fit_height_mm": PAD_FIT_HEIGHT_MM,
-        "whole_pad_sphere_radius_mm": whole.radius_mm,
-        "whole_pad_sphere_rms_mm": whole.rms_mm,
-    }
