@@ -121,7 +121,7 @@ def time_to_one_percent(foam, runs) -> dict[str, object]:
     from catchctl.identification.regressor import FieldRegressor, estimate_taxel_noise
     from catchctl.sensing.sensor_model import SensorModel
 
-    true = foam.theta.as_array()
+    true = foam.theta.to_array()
     forces = np.concatenate([[f.taxel_force for f in r.frames] for r in runs])
     active = np.concatenate([[f.activated for f in r.frames] for r in runs])
     var = estimate_taxel_noise(forces, active)

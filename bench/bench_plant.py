@@ -651,7 +651,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = {
         "machine": info,
         "material": MATERIAL,
-        "theta": theta.as_dict(),
+        "theta": theta.to_dict(),
         "dt_s": DT,
         "grids": {k: {**g.describe(), "label": grid_label(g)} for k, g in grids.items()},
         "four_times_finer": "lateral spacing /√2 (sample.grid(2/√2 mm)), depth cells ×2",

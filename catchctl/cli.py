@@ -84,7 +84,7 @@ def materials_cmd(
                 "name": m.name,
                 "aliases": list(m.aliases),
                 "description": m.description,
-                "theta": m.theta.as_dict(),
+                "theta": m.theta.to_dict(),
                 "face_stiffness_n_mm3": m.face_stiffness,
                 "max_force_n": m.limits.max_force_n,
                 "max_depth_mm": m.limits.max_depth_mm,

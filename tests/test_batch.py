@@ -404,7 +404,7 @@ def test_each_material_is_pressed_with_its_own_calibration(small_batch):
             if r.kind == "press" and r.material == m:
                 s = json.loads((plan.run_dir(r) / "summary.json").read_text())
                 assert "calibration" in s["theta_source"] and f"calibrate-{m}" in s["theta_source"]
-                assert s["theta_used"] == pytest.approx(cal.theta.as_dict(), rel=1e-12)
+                assert s["theta_used"] == pytest.approx(cal.theta.to_dict(), rel=1e-12)
     # a press starts only once its material's calibration is complete
     state = json.loads((plan.out / STATE_FILE).read_text())
     assert all(v["attempts"] == 1 for v in state["runs"].values())
@@ -457,8 +457,8 @@ def test_the_same_batch_on_a_dask_cluster_gives_identical_results(small_batch, t
         if r.kind == "press":
             assert _samples(other.run_dir(r)) == _samples(plan.run_dir(r)), r.run_id
         if r.kind == "calibrate":
-            a = read_calibration(plan.run_dir(r) / "calibration.toml").theta.as_dict()
-            b = read_calibration(other.run_dir(r) / "calibration.toml").theta.as_dict()
+            a = read_calibration(plan.run_dir(r) / "calibration.toml").theta.to_dict()
+            b = read_calibration(other.run_dir(r) / "calibration.toml").theta.to_dict()
             assert a == b, r.run_id
     cols = ["material", "trial", "run_id", "seed", "t_s", "fte_N", "cde", "cde_dist_mm",
             "cde_area_mm2"]  # fmt: skip

@@ -59,7 +59,7 @@ def test_calibrate_writes_runs_log_figure_and_a_calibration_press_can_read(good)
     assert summary["pe"]["persistent"] and summary["pe"]["min_eigenvalue"] > 0
     record = read_calibration(summary["calibration_file"])
     assert record.material == "nano-foam" and record.trustworthy
-    assert record.theta.as_dict() == pytest.approx(summary["theta"])
+    assert record.theta.to_dict() == pytest.approx(summary["theta"])
     assert record.channel == "field" and len(record.runs) == 2
     for r in summary["runs"]:
         log = open_run(r["path"])

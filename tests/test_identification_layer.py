@@ -34,7 +34,7 @@ def _run_data(i, program, frames, station, mat):
         station.grid,
         station.info.taxels,
         tuple(station.info.channels),
-        mat.theta.as_dict(),
+        mat.theta.to_dict(),
         true_layer_mm=mat.contact_layer_mm,
     )
 
@@ -80,7 +80,7 @@ def test_taxel_forces_foam_within_5_percent_and_intervals_cover():
     """The fingertip's noisy, gated taxel forces instead of the field's traction."""
     mat, runs = _runs("nano-foam", ("multisine",), 8.0, 60.0)
     ident = identify(runs, mat, "field", "taxels")
-    true = mat.theta.as_array()
+    true = mat.theta.to_array()
     err = ident.theta / true - 1
     assert np.all(np.abs(err) < 0.05), err
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth)
@@ -112,7 +112,7 @@ def test_layered_pde_copy_converges_to_the_plant():
     y, z = grid.face_coordinates()
     patch = np.exp(-(y**2 + z**2) / 8.0)
     copy = LayerModalPlant(grid)
-    theta = np.r_[mat.theta.as_array(), mat.contact_layer_mm]
+    theta = np.r_[mat.theta.to_array(), mat.contact_layer_mm]
     errors = []
     for dt in (1e-3, 2.5e-4):
         times = np.arange(round(0.6 / dt) + 1) * dt
@@ -207,6 +207,6 @@ def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     assert np.sqrt(field_noise_variance(runs)) == pytest.approx(0.001)
     assert measured_field_noise(runs) == pytest.approx(0.001, rel=0.05)  # the data agree
     ident = identify(runs, mat, "field", "taxels")
-    true = mat.theta.as_array()
+    true = mat.theta.to_array()
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
     assert np.all(np.abs(ident.theta[:3] / true[:3] - 1) < 0.15)

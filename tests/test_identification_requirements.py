@@ -115,7 +115,7 @@ def test_noise_free_full_field_within_one_percent_for_every_material(name):
     cannot follow the metals' 2 ms creep (docs/calibration.md measures 60 Hz too)."""
     mat, runs = _runs(name, ("multisine", "chirp"), 1.5, 1000.0, "coarse")
     ident = identify(runs, mat, "field", "field")
-    err = ident.theta / mat.theta.as_array() - 1
+    err = ident.theta / mat.theta.to_array() - 1
     assert np.all(np.abs(err) < 0.01), err
     assert abs(ident.layer_mm / mat.contact_layer_mm - 1) < 0.01  # the contact layer's h
     assert ident.pe.persistent
@@ -125,7 +125,7 @@ def _coverage_study(name, reps, duration, grid, channel="field"):
     """Errors and coverage over ``reps`` sensor realisations: θ's four parameters, then
     the contact layer h under the contact-layer reading."""
     true_mat = load_catalogue().get(name)
-    true = true_mat.theta.as_array()
+    true = true_mat.theta.to_array()
     errors, covered = [], []
     for seed in range(reps):
         mat, runs = _runs(
@@ -174,7 +174,7 @@ def test_realistic_contact_face_foam_within_5_percent():
     noise), face-traction reading: all four parameters are identified and within 5 %,
     and it says so. (The contact-layer reading's face channel: test_identification_layer
     and the coverage study below.)"""
-    true = load_catalogue(reading="traction").get("nano-foam").theta.as_array()
+    true = load_catalogue(reading="traction").get("nano-foam").theta.to_array()
     mat, runs = _runs(
         "nano-foam",
         ("multisine", "chirp", "step"),
@@ -223,11 +223,11 @@ def test_constant_force_is_not_pe_until_replayed_runs_are_stacked():
     assert stacked.pe.persistent
     ok, _ = _verdict(stacked, 0.1)
     assert ok
-    err = stacked.theta / mat.theta.as_array() - 1
+    err = stacked.theta / mat.theta.to_array() - 1
     assert np.all(np.abs(err) < 0.01), err
     # it converged: θ̂(t) in the last quarter of the window moves less than 1 %
     tail = stacked.history_theta[-len(stacked.history_theta) // 4 :]
-    assert np.all(np.ptp(tail, axis=0) / np.abs(mat.theta.as_array()) < 0.01)
+    assert np.all(np.ptp(tail, axis=0) / np.abs(mat.theta.to_array()) < 0.01)
 
 
 def test_contact_layer_creep_run_alone_is_weak_and_replay_makes_it_pe():
@@ -243,13 +243,13 @@ def test_contact_layer_creep_run_alone_is_weak_and_replay_makes_it_pe():
     _, others = _runs("nano-foam", ("multisine", "chirp"), 4.0, 60.0, "coarse", seed=2)
     stacked = identify(const + others, mat, "field", "taxels")
     assert stacked.pe.persistent
-    true = mat.theta.as_array()
+    true = mat.theta.to_array()
     assert np.all(np.abs(stacked.theta - true) <= stacked.halfwidth)
     assert abs(stacked.layer_mm - mat.contact_layer_mm) <= stacked.layer_halfwidth
 
 
 def test_online_estimate_ends_within_1p2_of_the_batch_error():
-    true = load_catalogue().get("nano-foam").theta.as_array()
+    true = load_catalogue().get("nano-foam").theta.to_array()
     for seed in range(3):
         mat, runs = _runs("nano-foam", ("multisine", "chirp", "step"), 3.0, 60.0, "coarse", seed)
         ident = identify(runs, mat, "field", "taxels")

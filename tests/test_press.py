@@ -127,7 +127,7 @@ def test_log_opens_with_rosbags_and_the_force_matches_the_summary(table2_runs):
 def test_twenty_percent_wrong_theta_stays_stable_with_a_bounded_error(scale, tmp_path, catalogue):
     """θ̂ off by ±20 % (every parameter): the loop stays stable; the error is reported."""
     foam = catalogue.get("nano-foam")
-    wrong = Theta.from_array(foam.theta.as_array() * scale)
+    wrong = Theta.from_array(foam.theta.to_array() * scale)
     s = run_press(
         PressConfig(
             material="foam",
@@ -301,7 +301,7 @@ def test_press_uses_a_calibration_file_and_checks_its_material(tmp_path, catalog
     from catchctl.runtime.calibration_file import CalibrationRecord, write_calibration
 
     foam = catalogue.get("nano-foam")
-    theta = Theta.from_array(foam.theta.as_array() * 1.1)
+    theta = Theta.from_array(foam.theta.to_array() * 1.1)
 
     def calibration(name: str, layer_mm: float | None) -> Path:
         path = tmp_path / name
@@ -330,7 +330,7 @@ def test_press_uses_a_calibration_file_and_checks_its_material(tmp_path, catalog
     result = run_press(
         PressConfig(material="foam", calibration=path, duration_s=1.0, out=tmp_path, run_id="c")
     )
-    assert result.summary["theta_used"] == pytest.approx(theta.as_dict())
+    assert result.summary["theta_used"] == pytest.approx(theta.to_dict())
     assert any("not trustworthy" in w for w in result.warnings)
     # one of the superseded face-traction reading (no h) is refused before anything moves
     old = calibration("traction.toml", None)

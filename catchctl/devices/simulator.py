@@ -173,7 +173,7 @@ class SimulatedStation:
             metadata={
                 "device": "sim",
                 "material": material.name,
-                "true_theta": material.theta.as_dict(),
+                "true_theta": material.theta.to_dict(),
                 "contact_layer_mm": material.contact_layer_mm,
                 "grid": self.grid.describe(),
                 "template": cfg.template.describe(),

@@ -144,7 +144,7 @@ def material_from_mapping(
             missing = sorted(_THETA_KEYS - set(t))
             if missing:
                 raise MaterialError(f"{where}: theta needs '{missing[0]}'")
-            theta = Theta(t["epsilon"], t["a1"], t["a2"], t["lambda"])
+            theta = Theta.from_dict(t)
             layer = None
             if reading == "contact-layer":
                 given = raw.get("contact_layer_mm")

@@ -9,6 +9,7 @@ mapping and its assumptions are written down in ``docs/model.md``. Units: mm, N,
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,19 +131,53 @@ class Theta:
         if lam >= 0:
             raise MaterialError(f"lambda must be < 0 (lambda = -k/beta, k > 0), got {lam:g}")
 
-    def as_array(self) -> np.ndarray:
-        """θ as ``[ε, a1, a2, λ]``."""
+    def to_array(self) -> np.ndarray:
+        """θ as ``[ε, a1, a2, λ]`` (the order of :attr:`NAMES`)."""
         return np.array([self.epsilon, self.a1, self.a2, self.lam])
 
     @classmethod
-    def from_array(cls, values: np.ndarray) -> Theta:
-        """Build from ``[ε, a1, a2, λ]``."""
-        v = [float(x) for x in values]
+    def from_array(cls, values: np.ndarray | Sequence[float]) -> Theta:
+        """Build from ``[ε, a1, a2, λ]``; the inverse of :meth:`to_array`.
+
+        Raises
+        ------
+        MaterialError
+            Not four values, or values θ cannot take (see the attributes).
+        """
+        v = [float(x) for x in np.ravel(np.asarray(values, dtype=float))]
+        if len(v) != len(cls.NAMES):
+            raise MaterialError(f"theta needs {len(cls.NAMES)} values (ε, a1, a2, λ), got {len(v)}")
         return cls(v[0], v[1], v[2], v[3])
 
-    def as_dict(self) -> dict[str, float]:
-        """θ keyed by name (``lambda`` spelled out)."""
-        return dict(zip(self.NAMES, self.as_array().tolist(), strict=True))
+    def to_dict(self) -> dict[str, float]:
+        """θ keyed by name (``lambda`` spelled out); the inverse of :meth:`from_dict`."""
+        return self.named(self.to_array())
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, float]) -> Theta:
+        """Build from a mapping keyed by :attr:`NAMES` (extra keys are ignored).
+
+        Raises
+        ------
+        MaterialError
+            A name is missing, or a value is not one θ can take.
+        """
+        missing = [k for k in cls.NAMES if k not in values]
+        if missing:
+            raise MaterialError(f"theta lacks {', '.join(missing)}")
+        return cls(*(values[k] for k in cls.NAMES))
+
+    @classmethod
+    def named(cls, values: np.ndarray | Sequence[float]) -> dict[str, float]:
+        """Any four numbers in θ's order keyed by θ's names, unchecked.
+
+        For what is shaped like θ without being a valid θ: an online estimate on its
+        way, half-widths of an interval, relative errors.
+        """
+        v = np.ravel(np.asarray(values, dtype=float))
+        if v.size != len(cls.NAMES):
+            raise ValueError(f"θ has {len(cls.NAMES)} entries, got {v.size}")
+        return dict(zip(cls.NAMES, v.tolist(), strict=True))
 
     @property
     def beta(self) -> float:

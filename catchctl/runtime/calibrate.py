@@ -1091,7 +1091,7 @@ def _identify_face(
     sensor = SensorModel(runs[0].layout, grid)
     dw = sensor.displacement_weights().toarray()
     taxels = np.flatnonzero(np.abs(dw).sum(axis=1) > 0)
-    start = material.theta.as_array() * _FACE_START_FACTORS
+    start = material.theta.to_array() * _FACE_START_FACTORS
     if layered:
         start = np.append(start, material.contact_layer_mm * _FACE_START_LAYER)
     weights = sensor.force_weights()

@@ -66,7 +66,6 @@ __all__ = [
 
 KIND = "catchctl.calibration"
 SCHEMA = 1
-_NAMES = ("epsilon", "a1", "a2", "lambda")
 
 
 @dataclass
@@ -136,9 +135,9 @@ class CalibrationRecord:
             "identifiability": self.identifiability,
             "software_version": self.software_version,
             "created_utc": self.created_utc,
-            "units": {k: UNITS[k] for k in ("epsilon", "a1", "a2", "lambda")},
+            "units": {k: UNITS[k] for k in Theta.NAMES},
             "reading": "traction" if self.contact_layer_mm is None else "contact-layer",
-            "theta": self.theta.as_dict(),
+            "theta": self.theta.to_dict(),
             "halfwidth_95": {k: _finite(v) for k, v in self.halfwidth.items()},
             "pe": _clean(self.pe),
             "runs": [_clean(r) for r in self.runs],
@@ -242,10 +241,10 @@ def read_text(text: str, source: str) -> CalibrationRecord:
             f"{source}: calibration schema {doc.get('schema')!r}; this catchctl reads {SCHEMA}"
         )
     raw = doc.get("theta")
-    if not isinstance(raw, dict) or any(k not in raw for k in _NAMES):
+    if not isinstance(raw, dict) or any(k not in raw for k in Theta.NAMES):
         raise InputError(f"{source}: [theta] needs epsilon, a1, a2 and lambda")
     try:
-        theta = Theta(*(float(raw[k]) for k in _NAMES))
+        theta = Theta.from_array([float(raw[k]) for k in Theta.NAMES])
     except (TypeError, ValueError, MaterialError) as exc:
         raise InputError(f"{source}: invalid [theta]: {exc}") from None
     check_theta(theta, source, prefix="[theta] ")

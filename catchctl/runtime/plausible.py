@@ -48,7 +48,7 @@ def check_theta(theta: Theta, where: str, prefix: str = "theta.") -> None:
 
     ``where`` names the file (and table) in the message; ``prefix`` the key's table.
     """
-    for key, value in theta.as_dict().items():
+    for key, value in theta.to_dict().items():
         lo, hi, unit = THETA_RANGES[key]
         if _outside(value, lo, hi):
             raise MaterialError(

@@ -453,7 +453,7 @@ def run_press(cfg: PressConfig) -> PressResult:
         "run_id": run_id,
         "material": material.name,
         "device": cfg.device,
-        "theta_used": theta.as_dict(),
+        "theta_used": theta.to_dict(),
         "theta_source": theta_source,
         "gains": {"lambda1": gains.lambda1, "lambda2": gains.lambda2},
         "target_force_n": target,
@@ -508,7 +508,7 @@ def run_press(cfg: PressConfig) -> PressResult:
             from catchctl.analysis.press_report import render_press_report
 
             png = render_press_report(
-                trace.arrays(), title, theta.as_dict(), cfg.sample_times_s, outcome.stop_reason
+                trace.arrays(), title, theta.to_dict(), cfg.sample_times_s, outcome.stop_reason
             )
             recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
             recorder.close(outcome.stop_reason)
@@ -522,7 +522,7 @@ def run_press(cfg: PressConfig) -> PressResult:
                 "completed": outcome.completed,
                 "stop_reason": outcome.stop_reason,
                 "duration_s": outcome.duration_s,
-                "theta_used": theta.as_dict(),
+                "theta_used": theta.to_dict(),
                 "theta_source": theta_source,
                 "gains": [gains.lambda1, gains.lambda2],
                 "seed": cfg.seed,
