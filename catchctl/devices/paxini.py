@@ -384,14 +384,9 @@ class PaxiniTactile:
 
     def _run_high_speed(self) -> None:
         import serial
-        from paxini_sdk.boards.high_speed import AutoPushFrame
-        from paxini_sdk.exceptions import FrameError, LRCError
-        from paxini_sdk.protocol import parse_auto_push
 
         ser = self._board.transport.ser
         buf = bytearray()
-        flen = self._frame_len
-        module = self.module
         while not self._stop.is_set():
             try:
                 chunk = ser.read(max(1, ser.in_waiting))
@@ -401,48 +396,58 @@ class PaxiniTactile:
             now = time.monotonic()
             if chunk:
                 buf += chunk
-                while True:
-                    i = buf.find(_AUTO_PUSH_HEAD)
-                    if i < 0:
-                        del buf[: max(0, len(buf) - 1)]  # a head may straddle two reads
-                        break
-                    del buf[:i]
-                    if len(buf) < 6:
-                        break
-                    if int.from_bytes(buf[3:5], "little") + 6 != flen:
-                        self._count("frame_errors")  # not a frame of the configured shape
-                        del buf[:1]
-                        continue
-                    if len(buf) < flen:
-                        break
-                    raw = bytes(buf[:flen])
-                    try:
-                        parsed = parse_auto_push(raw)
-                    except LRCError:
-                        self._count("checksum_errors")
-                        del buf[:flen]
-                        continue
-                    except FrameError:
-                        self._count("frame_errors")
-                        del buf[:1]
-                        continue
-                    del buf[:flen]
-                    if parsed.error_code != 0:
-                        self._count("device_errors")
-                        continue
-                    frame = AutoPushFrame(
-                        self._push, parsed.error_code, parsed.valid_data, parsed.raw
-                    )
-                    points = frame.distributed_forces.get(module, [])
-                    if len(points) != self._order.size:
-                        self._count("frame_errors")
-                        continue
-                    res = frame.resultant_forces.get(module)
-                    self._emit(
-                        now, np.array([p[2] for p in points]), None if res is None else res[2]
-                    )
+                self._take_auto_push_frames(buf, now)
             if self._check_timeout(now):
                 return
+
+    def _take_auto_push_frames(self, buf: bytearray, now: float) -> None:
+        """Emit every complete auto-push frame at the front of ``buf`` and drop it.
+
+        What is left is the start of a frame still arriving (or a byte of a head that may
+        straddle two reads); bytes that cannot start a frame of the configured shape are
+        dropped and counted.
+        """
+        from paxini_sdk.boards.high_speed import AutoPushFrame
+        from paxini_sdk.exceptions import FrameError, LRCError
+        from paxini_sdk.protocol import parse_auto_push
+
+        flen = self._frame_len
+        while True:
+            i = buf.find(_AUTO_PUSH_HEAD)
+            if i < 0:
+                del buf[: max(0, len(buf) - 1)]  # a head may straddle two reads
+                return
+            del buf[:i]
+            if len(buf) < 6:
+                return
+            if int.from_bytes(buf[3:5], "little") + 6 != flen:
+                self._count("frame_errors")  # not a frame of the configured shape
+                del buf[:1]
+                continue
+            if len(buf) < flen:
+                return
+            raw = bytes(buf[:flen])
+            try:
+                parsed = parse_auto_push(raw)
+            except LRCError:
+                self._count("checksum_errors")
+                del buf[:flen]
+                continue
+            except FrameError:
+                self._count("frame_errors")
+                del buf[:1]
+                continue
+            del buf[:flen]
+            if parsed.error_code != 0:
+                self._count("device_errors")
+                continue
+            frame = AutoPushFrame(self._push, parsed.error_code, parsed.valid_data, parsed.raw)
+            points = frame.distributed_forces.get(self.module, [])
+            if len(points) != self._order.size:
+                self._count("frame_errors")
+                continue
+            res = frame.resultant_forces.get(self.module)
+            self._emit(now, np.array([p[2] for p in points]), None if res is None else res[2])
 
     # ---- serial converter board -----------------------------------------------------
 

@@ -160,10 +160,23 @@ class SimulatedStation:
             )
         y, z = self.grid.face_coordinates()
         self._patch = force_patch(y, z, cfg.force_patch_radius_mm, self.grid.cell_area)
+        self._info = self._describe()
+        self._staged = False
+        self._command: DepthCommand | ForceCommand = DepthCommand(0.0)
+        self._frames = FrameLatch()
+        self._pending: deque[tuple[int, SensorFrame]] = deque()
+        self._seq = -1
+        self._next_frame_step = 0
+        self._last_sample_t = 0.0
+        self._seed_rngs()
+
+    def _describe(self) -> StationInfo:
+        """What this station is: its channels, rate, layout, grid and simulated sample."""
+        cfg, tip, material = self.config, self.fingertip_params, self.material
         channels = (CHANNEL_TAXELS, CHANNEL_RESULTANT) + (
             (CHANNEL_FIELD,) if cfg.field_channel else ()
         )
-        self._info = StationInfo(
+        return StationInfo(
             name="catchctl simulator (3-D finite-difference plant)",
             channels=channels,
             frame_rate_hz=self.sensor.rate_hz,
@@ -188,14 +201,6 @@ class SimulatedStation:
                 "ground_truth": "every frame carries the plant's truth (ground_truth topics)",
             },
         )
-        self._staged = False
-        self._command: DepthCommand | ForceCommand = DepthCommand(0.0)
-        self._frames = FrameLatch()
-        self._pending: deque[tuple[int, SensorFrame]] = deque()
-        self._seq = -1
-        self._next_frame_step = 0
-        self._last_sample_t = 0.0
-        self._seed_rngs()
 
     def _seed_rngs(self) -> None:
         noise, clock, baseline = np.random.SeedSequence(self.config.seed).spawn(3)

@@ -172,6 +172,20 @@ class RunRecorder:
         self._start_ns = time.time_ns() if start_ns is None else int(start_ns)
         self._flush_interval = float(flush_interval_s)
         self._station = station
+        # encoded before the file exists: bad metadata leaves no half-made log behind
+        records = self._metadata_records(metadata)
+
+        self._closed = False
+        self._schema_ids: dict[str, int] = {}
+        self._channels: dict[str, _Channel] = {}
+        self._last_t = 0.0
+        self._last_flush_t = 0.0
+        self._taxel_buffer = np.zeros(0, dtype=schemas.TAXEL_DTYPE)
+        self._init_types()
+        self._open(chunk_size, records)
+
+    def _metadata_records(self, metadata: Mapping[str, Any]) -> list[tuple[str, dict[str, str]]]:
+        """The run record (the caller's metadata and the recorder's keys) and the station's."""
         run = dict(metadata)
         run.setdefault("command_line", list(sys.argv))
         run.update(
@@ -182,18 +196,15 @@ class RunRecorder:
             start_ns=self._start_ns,
             topics=self._topics,
         )
-        # encoded before the file exists: bad metadata leaves no half-made log behind
         records = [(schemas.METADATA_RUN, encode_metadata(run))]
-        if station is not None:
-            records.append((schemas.METADATA_STATION, encode_metadata(encode_station(station))))
+        if self._station is not None:
+            records.append(
+                (schemas.METADATA_STATION, encode_metadata(encode_station(self._station)))
+            )
+        return records
 
-        self._closed = False
-        self._schema_ids: dict[str, int] = {}
-        self._channels: dict[str, _Channel] = {}
-        self._last_t = 0.0
-        self._last_flush_t = 0.0
-        self._taxel_buffer = np.zeros(0, dtype=schemas.TAXEL_DTYPE)
-        self._init_types()
+    def _open(self, chunk_size: int, records: list[tuple[str, dict[str, str]]]) -> None:
+        """Create the file (never over an existing one) and start the MCAP stream."""
         try:
             self._file = _FlushedFile(self.path)
         except FileExistsError:
@@ -329,6 +340,36 @@ class RunRecorder:
         self._check_open()
         ns, header = self._stamp(frame.t)
         seq = int(frame.seq)
+        buf = self._taxel_points(frame, positions_mm)
+        n = buf.size
+        activated = buf["activated"]
+
+        wrench = self._WrenchStamped(
+            header, self._Wrench(self._Vector3(float(frame.resultant_force), 0.0, 0.0), self._zero)
+        )
+        self._add(self._channel(schemas.TOPIC_WRENCH), ns, wrench, seq)
+        cloud = self._PointCloud2(
+            header,
+            1,
+            n,
+            self._point_fields,
+            False,
+            schemas.TAXEL_DTYPE.itemsize,
+            schemas.TAXEL_DTYPE.itemsize * n,
+            buf.view(np.uint8),
+            True,
+        )
+        self._add(self._channel(schemas.TOPIC_TAXELS), ns, cloud, seq)
+        info = self._FrameInfo(header, seq, float(frame.ee_depth), n, int(activated.sum()))
+        self._add(self._channel(schemas.TOPIC_FRAME), ns, info, seq)
+        if frame.field_phi is not None:
+            self._add(self._channel(schemas.TOPIC_FIELD), ns, self._field(header, frame), seq)
+        if frame.truth is not None:
+            self._write_truth(ns, header, seq, frame)
+        self._after_write(frame.t)
+
+    def _taxel_points(self, frame: SensorFrame, positions_mm: np.ndarray | None) -> np.ndarray:
+        """The frame's taxels as :data:`schemas.TAXEL_DTYPE` points (a reused buffer)."""
         force = np.asarray(frame.taxel_force)
         n = force.size
         buf = self._taxel_buffer
@@ -355,32 +396,8 @@ class RunRecorder:
             raise ValueError("taxel positions unknown: pass station= or positions_mm")
         buf["force"] = force
         buf["deformation"] = frame.taxel_displacement
-        activated = np.asarray(frame.activated, dtype=bool)
-        buf["activated"] = activated
-
-        wrench = self._WrenchStamped(
-            header, self._Wrench(self._Vector3(float(frame.resultant_force), 0.0, 0.0), self._zero)
-        )
-        self._add(self._channel(schemas.TOPIC_WRENCH), ns, wrench, seq)
-        cloud = self._PointCloud2(
-            header,
-            1,
-            n,
-            self._point_fields,
-            False,
-            schemas.TAXEL_DTYPE.itemsize,
-            schemas.TAXEL_DTYPE.itemsize * n,
-            buf.view(np.uint8),
-            True,
-        )
-        self._add(self._channel(schemas.TOPIC_TAXELS), ns, cloud, seq)
-        info = self._FrameInfo(header, seq, float(frame.ee_depth), n, int(activated.sum()))
-        self._add(self._channel(schemas.TOPIC_FRAME), ns, info, seq)
-        if frame.field_phi is not None:
-            self._add(self._channel(schemas.TOPIC_FIELD), ns, self._field(header, frame), seq)
-        if frame.truth is not None:
-            self._write_truth(ns, header, seq, frame)
-        self._after_write(frame.t)
+        buf["activated"] = np.asarray(frame.activated, dtype=bool)
+        return buf
 
     def _write_truth(self, ns: int, header: Any, seq: int, frame: SensorFrame) -> None:
         """The frame's ground truth on the ``/catchctl/ground_truth/`` topics (simulation only)."""
