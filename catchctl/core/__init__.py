@@ -8,7 +8,9 @@ Each module has one job:
   approach speed, default material), each with its unit;
 - ``names``: the closed name lists (devices, channels, force sources, kinds, θ's names);
 - ``files``: atomic file writes;
-- the shared data types (frames, layouts, station information, commands).
+- the shared data types: ``frames`` (:class:`SensorFrame` and its :class:`GroundTruth`),
+  ``layouts`` (:class:`TaxelLayout`), ``commands`` (:class:`DepthCommand`,
+  :class:`ForceCommand`), ``station`` (:class:`StationInfo` and the channel names).
 """
 
 __all__: list[str] = []
