@@ -12,7 +12,12 @@ from catchctl.core.layouts import TaxelLayout
 from catchctl.core.station import StationInfo
 from catchctl.errors import LogFormatError
 from catchctl.model.grid import column_grid, disk_grid, rectangle_grid
-from catchctl.recording.station_record import decode_grid, decode_layout, encode_station
+from catchctl.recording.station_record import (
+    RecordedStation,
+    decode_grid,
+    decode_layout,
+    encode_station,
+)
 from catchctl.recording.writer import encode_metadata
 
 
@@ -61,3 +66,23 @@ def test_missing_parts_are_log_format_errors_naming_the_file():
         decode_layout(record, "run.mcap")
     with pytest.raises(LogFormatError, match="grid"):
         decode_grid({"grid": {"cross_section": "hexagon", "depth_mm": 1, "nx": 3}}, "run.mcap")
+
+
+def test_the_lenient_view_reads_a_full_record_as_written():
+    layout = _layout(5)
+    info = StationInfo("s", ("taxels", "resultant"), 120.0, layout, metadata={"k": 1})
+    view = RecordedStation(_through_the_log(info))
+    assert view.frame_rate_hz == 120.0 and view.channels == ("taxels", "resultant")
+    assert view.metadata == {"k": 1} and view.taxel_count == 5
+    np.testing.assert_array_equal(view.taxel_positions_mm, layout.positions_mm)
+    np.testing.assert_array_equal(view.taxel_areas_mm2, layout.areas_mm2)
+    np.testing.assert_array_equal(view.taxel_indices(5), layout.indices)
+
+
+@pytest.mark.parametrize("record", [None, {}, {"taxels": None, "frame_rate_hz": "fast"}])
+def test_the_lenient_view_of_a_missing_record_is_empty(record):
+    view = RecordedStation(record)
+    assert view.frame_rate_hz is None and view.channels == () and view.metadata == {}
+    assert view.taxel_count == 0 and view.taxel_positions_mm.size == 0
+    assert view.taxel_areas_mm2.size == 0
+    np.testing.assert_array_equal(view.taxel_indices(3), [0, 1, 2])

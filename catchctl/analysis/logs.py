@@ -54,6 +54,7 @@ from catchctl.analysis.run_metrics import TruthArrays, sample_metrics
 from catchctl.errors import CatchctlError, InputError, LogFormatError
 from catchctl.recording import schemas
 from catchctl.recording.reader import RunLog, open_run, point_cloud_array
+from catchctl.recording.station_record import RecordedStation
 
 __all__ = [
     "TRACE_HZ",
@@ -361,7 +362,7 @@ def _extract(topic: str, msg: Any) -> Any:
 
 def _frame_period(log: RunLog) -> float:
     """The station's nominal frame period, s (0 when the log does not say)."""
-    rate = _number((log.station or {}).get("frame_rate_hz"))
+    rate = RecordedStation(log.station).frame_rate_hz
     return 1.0 / rate if rate and rate > 0 else 0.0
 
 
@@ -372,7 +373,7 @@ def _threshold(log: RunLog) -> float | None:
         value = _number(tip.get("threshold_n"))
         if value is not None:
             return value
-    meta = (log.station or {}).get("metadata") or {}
+    meta = RecordedStation(log.station).metadata
     for key in ("sensor_threshold_n", "activation_threshold_n"):
         value = _number(meta.get(key))
         if value is not None:
@@ -389,10 +390,10 @@ def _crosstalk(log: RunLog) -> float:
 
 def _layout(log: RunLog, first_ref: tuple[Any, ...], n: int) -> tuple[np.ndarray, np.ndarray, str]:
     """Taxel (y, z) and indices: the station record's, else the reference's points."""
-    taxels = (log.station or {}).get("taxels") or {}
-    yz = np.asarray(taxels.get("positions_mm", []), dtype=float)
+    station = RecordedStation(log.station)
+    yz = station.taxel_positions_mm
     if yz.shape == (n, 2):
-        idx = np.asarray(taxels.get("indices", np.arange(n)))
+        idx = station.taxel_indices(n)
         if idx.shape != (n,):
             idx = np.arange(n)
         return yz, idx, ""
@@ -480,8 +481,7 @@ def _read_pass(
         raise _Skip("the taxel count changes within the run, or the reference is not on the taxels")
     yz, index, note = _layout(log, refs[0], n)
     notes = [note] if note else []
-    taxels_rec = (log.station or {}).get("taxels") or {}
-    areas = np.asarray(taxels_rec.get("areas_mm2", []), dtype=float)
+    areas = RecordedStation(log.station).taxel_areas_mm2
     threshold = _threshold(log)
     sub = (
         areas.shape == (n,)
@@ -636,7 +636,7 @@ def read_run(
     record.has_truth = bool(samples) and any("fte_true_n" in s for s in samples)
     tip = run.get("fingertip")
     record.fingertip = tip if isinstance(tip, dict) else None
-    record.n_taxels = int(((log.station or {}).get("taxels") or {}).get("count") or 0)
+    record.n_taxels = RecordedStation(log.station).taxel_count
     return record
 
 

@@ -19,7 +19,7 @@ from catchctl.core.station import StationInfo
 from catchctl.devices.latch import FrameLatch
 from catchctl.errors import DeviceError, LogFormatError
 from catchctl.recording.reader import open_run
-from catchctl.recording.station_record import decode_layout
+from catchctl.recording.station_record import RecordedStation, decode_layout
 
 __all__ = ["ReplayStation"]
 
@@ -48,7 +48,7 @@ class ReplayStation:
         run = self._log.run
         self._info = StationInfo(
             name=f"replay of {self.path.name}",
-            channels=tuple(station.get("channels", ())),
+            channels=RecordedStation(station).channels,
             frame_rate_hz=float(station.get("frame_rate_hz", 60.0)),
             taxels=layout,
             commands=(DepthCommand, ForceCommand),

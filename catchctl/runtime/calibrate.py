@@ -87,7 +87,7 @@ from catchctl.model.grid import Grid
 from catchctl.model.material import Material, Theta
 from catchctl.recording import schemas
 from catchctl.recording.reader import open_run
-from catchctl.recording.station_record import decode_grid, decode_layout
+from catchctl.recording.station_record import RecordedStation, decode_grid, decode_layout
 from catchctl.recording.writer import RunRecorder
 from catchctl.runtime.calibration_file import (
     CalibrationRecord,
@@ -538,7 +538,7 @@ def load_replay(path: Path, material: Material) -> RunData:
         window_start_s=float((program or {}).get("window_start_s", 0.0)),
         grid=grid,
         layout=layout,
-        channels=tuple(station.get("channels", ())),
+        channels=RecordedStation(station).channels,
         true_theta=run.get("true_theta"),
         true_layer_mm=run.get("true_contact_layer_mm"),
         threshold_n=float(meta.get("sensor_threshold_n", 0.02)),
