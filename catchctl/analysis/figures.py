@@ -19,6 +19,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from catchctl.analysis.tables import QUANTITIES, Table2, table2
+from catchctl.core.defaults import SAMPLE_TIMES_S
 from catchctl.errors import InputError
 from catchctl.runtime.files import atomic_write_bytes
 
@@ -136,7 +137,7 @@ def plot_force_traces(
     traces: Mapping[str, Sequence[Trace]],
     path: str | os.PathLike[str],
     target: Target | Mapping[str, Target] = None,
-    sample_times: Sequence[float] | None = (5.0, 9.0, 13.0, 17.0),
+    sample_times: Sequence[float] | None = SAMPLE_TIMES_S,
     dpi: int = 120,
 ) -> Path:
     """Resultant-force traces overlaid per material (one panel each).
@@ -159,7 +160,7 @@ def plot_contact_area(
     areas: Mapping[str, Sequence[Trace]],
     path: str | os.PathLike[str],
     target: Target | Mapping[str, Target] = None,
-    sample_times: Sequence[float] | None = (5.0, 9.0, 13.0, 17.0),
+    sample_times: Sequence[float] | None = SAMPLE_TIMES_S,
     dpi: int = 120,
 ) -> Path:
     """Contact-area evolution (convex-hull area of the activated taxels) per material.

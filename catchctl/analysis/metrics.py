@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import ConvexHull, KDTree, QhullError
 
+from catchctl.core.defaults import SAMPLE_TIMES_S
 from catchctl.errors import InputError
 
 __all__ = [
@@ -44,7 +45,6 @@ __all__ = [
     "sample_at",
 ]
 
-SAMPLE_TIMES_S: tuple[float, ...] = (5.0, 9.0, 13.0, 17.0)
 """The paper's sample times (Table II), s."""
 
 CDE_WEIGHTS: tuple[float, float] = (0.4, 0.6)

@@ -10,6 +10,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from catchctl.core.defaults import SAMPLE_TIMES_S
+
 __all__ = ["PressTrace", "render_press_report"]
 
 
@@ -60,7 +62,7 @@ def render_press_report(
     trace: PressTrace,
     title: str,
     theta: Mapping[str, float],
-    sample_times: Sequence[float] = (5.0, 9.0, 13.0, 17.0),
+    sample_times: Sequence[float] = SAMPLE_TIMES_S,
     stop_reason: str | None = None,
 ) -> bytes:
     """Render the report as PNG bytes.

@@ -51,7 +51,7 @@ from catchctl.runtime.checks import check_int
 from catchctl.runtime.outputs import check_output_dir
 from catchctl.runtime.run_loop import stamp
 
-__all__ = ["BatchResult", "default_jobs", "run_batch"]
+__all__ = ["BatchOutcome", "default_jobs", "run_batch"]
 
 TERMINAL = ("done", "skipped", "failed", "blocked", "interrupted")
 COUNTED = (*TERMINAL, "pending")
@@ -71,7 +71,7 @@ def default_jobs() -> int:
 
 
 @dataclass
-class BatchResult:
+class BatchOutcome:
     """How a batch went.
 
     Attributes
@@ -471,7 +471,7 @@ def run_batch(
     progress: bool | None = None,
     echo: Callable[[str], None] | None = None,
     argv: list[str] | None = None,
-) -> BatchResult:
+) -> BatchOutcome:
     """Run every run of ``plan`` that is not complete yet; return how it went.
 
     Parameters
@@ -532,7 +532,7 @@ def run_batch(
         skipped = len(plan.runs) - len(todo)
         if skipped:
             bar.note(f"{skipped} run(s) complete already: skipped")
-        result = BatchResult(plan, status, {}, 0.0, False, name)
+        result = BatchOutcome(plan, status, {}, 0.0, False, name)
         with _Signals() as signals:
             try:
                 if todo:
@@ -591,7 +591,7 @@ def _loop(
     status: dict[str, str],
     state: BatchState,
     bar: _Progress,
-    result: BatchResult,
+    result: BatchOutcome,
     signals: _Signals,
     local_jobs: int | None,
 ) -> None:

@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from catchctl.commands.common import user_errors
+from catchctl.core.defaults import SAMPLE_TIMES_S
 
 __all__ = ["EXAMPLES", "analyze_cmd"]
 
@@ -33,7 +34,7 @@ def analyze_cmd(
     ],
     at: Annotated[
         str, typer.Option("--at", help="Sample times, s, comma-separated.", metavar="T1,T2,...")
-    ] = "5,9,13,17",
+    ] = ",".join(f"{t:g}" for t in SAMPLE_TIMES_S),
     out: Annotated[
         Path | None,
         typer.Option(help="Output folder.", show_default="PATH/analysis/", metavar="DIR"),

@@ -35,6 +35,8 @@ from catchctl.control.backstepping import BoundaryController, RateLimiter
 from catchctl.control.field_observer import FieldObserver
 from catchctl.control.gains import AdmittanceGains, inner_loop_coefficients
 from catchctl.control.planner import HeldForcePlan, QuasiStaticPlanner
+from catchctl.core.defaults import CONTROL_DT_S, MAX_SPEED_MM_S
+from catchctl.core.names import PROFILES
 from catchctl.errors import InputError
 from catchctl.model.grid import Grid
 from catchctl.model.material import Theta
@@ -52,7 +54,6 @@ __all__ = [
 LAMBDA_REF_PER_S = 1.0
 """Rate that turns the planner's compliance (mm/N) into the filter's a1 (mm/(N·s))."""
 
-PROFILES = ("step", "ramp", "sine")
 
 
 def force_profile(
@@ -133,7 +134,7 @@ class PressTargets:
     profile: Callable[[float], float]
     nominal_force_n: float
     max_depth_mm: float
-    max_speed_mm_s: float = 20.0
+    max_speed_mm_s: float = MAX_SPEED_MM_S
 
 
 @dataclass(frozen=True)
@@ -181,7 +182,7 @@ class PressController:
         template: Template,
         gains: AdmittanceGains,
         targets: PressTargets,
-        dt: float = 1e-3,
+        dt: float = CONTROL_DT_S,
         frame_period_s: float = 1 / 60,
         contact_layer_mm: float | None = None,
     ) -> None:

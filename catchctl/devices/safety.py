@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from catchctl.core.defaults import CONTROL_DT_S, MAX_SPEED_MM_S
 from catchctl.devices.protocol import (
     DepthCommand,
     ForceCommand,
@@ -131,7 +132,7 @@ class SafetyLimits:
 
     max_force_n: float
     max_depth_mm: float
-    max_speed_mm_s: float = 20.0
+    max_speed_mm_s: float = MAX_SPEED_MM_S
     watchdog_s: float = 0.1
     workspace: WorkspaceBox | None = None
     max_missed_frames: int = 2
@@ -201,7 +202,7 @@ class GuardedStation:
         limits: SafetyLimits,
         *,
         initial_depth_mm: float | None = None,
-        ramp_step_s: float = 1e-3,
+        ramp_step_s: float = CONTROL_DT_S,
     ) -> None:
         if not isinstance(limits, SafetyLimits):
             raise InputError(f"limits must be SafetyLimits, got {type(limits).__name__}")

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.devices.frames import FrameLatch
 from catchctl.devices.protocol import (
     CHANNEL_FIELD,
@@ -87,7 +88,7 @@ class SimulatorConfig:
     """
 
     template: Template = field(default_factory=SphereTip)
-    dt: float = 1e-3
+    dt: float = CONTROL_DT_S
     lateral_spacing_mm: float = 2.0
     depth_cells: int = 12
     scheme: str = "bdf2"

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from catchctl.core.defaults import MAX_SPEED_MM_S
 from catchctl.devices.safety import SafetyLimits, WorkspaceBox
 from catchctl.errors import InputError
 
@@ -408,7 +409,7 @@ def _parse_limits(source: str, data: Any) -> SafetyLimits:
     limits = dict(
         max_force_n=t.take("max_force_n", _number(0.0, lo_open=True)),
         max_depth_mm=t.take("max_depth_mm", _number(0.0, lo_open=True)),
-        max_speed_mm_s=t.take("max_speed_mm_s", _number(0.0, lo_open=True), 20.0),
+        max_speed_mm_s=t.take("max_speed_mm_s", _number(0.0, lo_open=True), MAX_SPEED_MM_S),
         watchdog_s=t.take("watchdog_s", _number(0.0, 10.0, lo_open=True), 0.1),
         max_missed_frames=t.take("max_missed_frames", _integer(0), 2),
         depth_tolerance_mm=t.take("depth_tolerance_mm", _number(0.0), 0.1),

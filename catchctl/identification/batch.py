@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from catchctl.core.defaults import BLOCK_S
 from catchctl.identification.observer import (
     BlockStep,
     corrected_gramian,
@@ -58,7 +59,7 @@ __all__ = [
     "sampling_error",
 ]
 
-DEFAULT_BLOCK_S = 1.0
+DEFAULT_BLOCK_S = BLOCK_S
 """Default length of the covariance's time blocks, s."""
 
 _P = 4

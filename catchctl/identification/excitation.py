@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.signal import chirp
 
+from catchctl.core.names import DEFAULT_EXCITATION_SEQUENCE, EXCITATION_KINDS
 from catchctl.errors import InputError
 from catchctl.model.material import Material
 
@@ -39,8 +40,8 @@ __all__ = [
     "program_sequence",
 ]
 
-KINDS: tuple[str, ...] = ("constant", "step", "ramp", "multisine", "chirp")
-DEFAULT_SEQUENCE: tuple[str, ...] = ("multisine", "chirp", "step", "ramp")
+KINDS: tuple[str, ...] = EXCITATION_KINDS
+DEFAULT_SEQUENCE: tuple[str, ...] = DEFAULT_EXCITATION_SEQUENCE
 """Kinds used, in turn, by ``calibrate --runs N``."""
 
 _MIN_SMOOTH_S = 0.05

@@ -52,6 +52,7 @@ import scipy.sparse as sp
 from scipy import stats
 from scipy.optimize import least_squares
 
+from catchctl.core.names import PARAM_NAMES
 from catchctl.devices.protocol import SensorFrame
 from catchctl.errors import CalibrationError
 from catchctl.identification.filters import foh_weights
@@ -74,7 +75,7 @@ __all__ = [
     "traction_inverse",
 ]
 
-PARAMS = ("epsilon", "a1", "a2", "lambda")
+PARAMS = PARAM_NAMES
 _LOG_BOX = math.log(1e4)
 _INVALID_RESIDUAL = 1e3
 _SIGNS = np.array([1.0, 1.0, 1.0, -1.0])

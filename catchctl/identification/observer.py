@@ -72,6 +72,7 @@ from typing import Literal
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+from catchctl.core.defaults import FILTER_RATE_PER_S
 from catchctl.identification.filters import (
     FohFilter,
     foh_discretise,
@@ -93,7 +94,7 @@ __all__ = [
     "solve_normal",
 ]
 
-DEFAULT_FILTER_RATE = 1.0
+DEFAULT_FILTER_RATE = FILTER_RATE_PER_S
 """Default filter pole L′, 1/s (docs/calibration.md: the errors-in-variables trade-off)."""
 DEFAULT_FILTER_ORDER = 2
 """Default filter chain length: the paper's filter after a first-order pre-filter."""

@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
+from catchctl.core.names import FORCE_SOURCES
 from catchctl.devices.protocol import SensorFrame
 from catchctl.errors import CalibrationError
 from catchctl.model.grid import Grid
@@ -37,7 +38,6 @@ from catchctl.model.laplacian import face_source_scale, laplacian, node_index
 __all__ = ["FORCE_SOURCES", "FieldRegressor", "RegressorSample", "estimate_taxel_noise"]
 
 ForceSource = Literal["field", "taxels"]
-FORCE_SOURCES: tuple[str, ...] = ("field", "taxels")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from catchctl.core.names import PARAM_NAMES
 from catchctl.errors import MaterialError
 from catchctl.model.material import (
     DEFAULT_READING,
@@ -44,7 +45,7 @@ _MATERIAL_KEYS = {
     "name",
     "contact_layer_mm",
 }
-_THETA_KEYS = {"epsilon", "a1", "a2", "lambda"}
+_THETA_KEYS = set(PARAM_NAMES)
 _MECHANICS_KEYS = {
     "youngs_modulus_mpa",
     "poisson",

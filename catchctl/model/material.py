@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from catchctl.core.names import PARAM_NAMES
 from catchctl.errors import MaterialError
 from catchctl.model.grid import Grid, disk_grid, rectangle_grid
 
@@ -114,7 +115,7 @@ class Theta:
     a2: float
     lam: float
 
-    NAMES = ("epsilon", "a1", "a2", "lambda")
+    NAMES = PARAM_NAMES
 
     def __post_init__(self) -> None:
         eps = _finite("epsilon", self.epsilon)

@@ -40,6 +40,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg as sla
 
+from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.errors import InputError
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale
@@ -476,7 +477,7 @@ class ViscoelasticPlant:
         self,
         grid: Grid,
         theta: Theta,
-        dt: float = 1e-3,
+        dt: float = CONTROL_DT_S,
         scheme: Scheme = "bdf2",
         contact_layer_mm: float | None = None,
     ) -> None:

@@ -49,6 +49,7 @@ from typing import Any
 
 import tomli_w
 
+from catchctl.core.names import PARAM_NAMES
 from catchctl.errors import InputError, MaterialError
 from catchctl.model.material import Theta
 from catchctl.runtime.files import atomic_write_text
@@ -66,7 +67,7 @@ __all__ = [
 
 KIND = "catchctl.calibration"
 SCHEMA = 1
-_NAMES = ("epsilon", "a1", "a2", "lambda")
+_NAMES = PARAM_NAMES
 
 
 @dataclass
@@ -136,7 +137,7 @@ class CalibrationRecord:
             "identifiability": self.identifiability,
             "software_version": self.software_version,
             "created_utc": self.created_utc,
-            "units": {k: UNITS[k] for k in ("epsilon", "a1", "a2", "lambda")},
+            "units": {k: UNITS[k] for k in PARAM_NAMES},
             "reading": "traction" if self.contact_layer_mm is None else "contact-layer",
             "theta": self.theta.as_dict(),
             "halfwidth_95": {k: _finite(v) for k, v in self.halfwidth.items()},

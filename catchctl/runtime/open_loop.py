@@ -9,13 +9,12 @@ import numpy as np
 import pandas as pd
 
 from catchctl.analysis.metrics import hull_area
+from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, Station
 from catchctl.errors import InputError
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 
 __all__ = ["OpenLoopRun", "ramp_hold", "run_open_loop"]
-
-CONTROL_DT_S = 1e-3
 
 
 def ramp_hold(t: float, level: float, ramp_s: float) -> float:

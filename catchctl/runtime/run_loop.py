@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from catchctl.control.press_controller import ControlOutput, PressController
+from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.devices.protocol import DepthCommand, SensorFrame, Station
 from catchctl.errors import CatchctlError, InputError, SafetyStop
 
@@ -81,7 +82,7 @@ def run_press_loop(
     controller: PressController,
     duration_s: float,
     subscribers: Sequence[Any] = (),
-    control_dt_s: float = 1e-3,
+    control_dt_s: float = CONTROL_DT_S,
 ) -> RunOutcome:
     """Run ``controller`` on ``station`` for ``duration_s`` of station time.
 

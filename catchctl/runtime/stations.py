@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from catchctl.core.defaults import MAX_SPEED_MM_S
+from catchctl.core.names import DEVICES
 from catchctl.devices.protocol import Station
 from catchctl.devices.safety import GuardedStation, SafetyLimits
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
@@ -15,7 +17,6 @@ from catchctl.sensing.presets import FingertipParams
 
 __all__ = ["DEVICES", "activation_threshold", "guarded", "make_station", "station_limits"]
 
-DEVICES = ("sim", "hardware", "replay")
 
 
 def make_station(
@@ -106,7 +107,7 @@ def guarded(
         limits = SafetyLimits(
             max_force_n=material.limits.max_force_n,
             max_depth_mm=material.limits.max_depth_mm,
-            max_speed_mm_s=20.0,
+            max_speed_mm_s=MAX_SPEED_MM_S,
             watchdog_s=watchdog_s,
         )
     else:
@@ -114,6 +115,6 @@ def guarded(
             station_limits,
             max_force_n=min(material.limits.max_force_n, station_limits.max_force_n),
             max_depth_mm=min(material.limits.max_depth_mm, station_limits.max_depth_mm),
-            max_speed_mm_s=min(20.0, station_limits.max_speed_mm_s),
+            max_speed_mm_s=min(MAX_SPEED_MM_S, station_limits.max_speed_mm_s),
         )
     return GuardedStation(station, limits)
