@@ -7,16 +7,19 @@ input.
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 import catchctl
 from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
+from catchctl.commands.options import config_command, config_from_cli
+from catchctl.core.defaults import DEFAULT_MATERIAL
 from catchctl.errors import (
     EXIT_INTERRUPTED,
     CatchctlError,
@@ -24,6 +27,7 @@ from catchctl.errors import (
     SafetyStop,
     signal_exit_code,
 )
+from catchctl.runtime.press_config import PressConfig
 
 __all__ = ["app", "main", "user_errors"]
 
@@ -194,126 +198,28 @@ def simulate_cmd(
     typer.echo(result.summary())
 
 
-@app.command(
-    "press",
-    **command_kwargs(
-        "catchctl press --material foam",
-        "catchctl press --material foam --calibration results/calibration-nano-foam.toml "
-        "--target-force 6 --run-id foam-6n",
-    ),
+_JSON_SUMMARY = inspect.Parameter(
+    "as_json",
+    inspect.Parameter.KEYWORD_ONLY,
+    default=False,
+    annotation=Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")],
 )
-@user_errors
-def press_cmd(
-    material: Annotated[
-        str | None,
-        typer.Option(
-            help="Material name, alias (foam = nano-foam) or TOML file; a replay's own "
-            "material with --device replay.",
-            show_default="nano-foam",
-            metavar="NAME",
-        ),
-    ] = None,
-    target_force: Annotated[
-        float | None,
-        typer.Option(
-            "--target-force",
-            help="Target resultant force, N; at most the material's maximum force.",
-            show_default="the material's target force",
-            metavar="N",
-        ),
-    ] = None,
-    profile: Annotated[
-        str, typer.Option(help="Target force profile: step, ramp or sine.", metavar="KIND")
-    ] = "step",
-    duration: Annotated[
-        float, typer.Option(help="Duration, s (0 < S <= 3600).", metavar="S")
-    ] = 17.0,
-    template: Annotated[
-        str,
-        typer.Option(help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).", metavar="SHAPE"),
-    ] = "sphere:13",
-    gains: Annotated[
-        str, typer.Option(help="Admittance gains λ1,λ2 (λ1 > 0, 0 < λ2 < 1).", metavar="L1,L2")
-    ] = "0.2,0.5",
-    calibration: Annotated[
-        Path | None,
-        typer.Option(
-            help="Calibration file from catchctl calibrate (θ̂).",
-            show_default="θ from the material library",
-            metavar="FILE",
-        ),
-    ] = None,
-    seed: Annotated[
-        int, typer.Option(help="Seed of the simulated sensor noise (0 to 4294967295).", metavar="N")
-    ] = 0,
-    device: Annotated[
-        str, typer.Option(help="sim (built-in plant), hardware or replay.", metavar="DEVICE")
-    ] = "sim",
-    station: Annotated[
-        Path | None,
-        typer.Option(help="Station file, needed by --device hardware.", metavar="FILE"),
-    ] = None,
-    replay: Annotated[
-        Path | None, typer.Option(help="run.mcap, needed by --device replay.", metavar="FILE")
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Results folder.", metavar="DIR")] = Path("results"),
-    run_id: Annotated[
-        str | None,
-        typer.Option(
-            "--run-id",
-            help="Name of the run folder inside --out (one folder name, no path).",
-            show_default="press-MATERIAL-UTC-TIME-sSEED",
-            metavar="NAME",
-        ),
-    ] = None,
-    noise_n: Annotated[
-        float | None,
-        typer.Option(
-            "--noise-n",
-            help="Simulated taxel force noise sd, N (0 to 10).",
-            # a "[default: ...]" written into the help is eaten as rich markup
-            show_default="the preset's",
-            metavar="N",
-        ),
-    ] = None,
-    fingertip: Annotated[
-        str, typer.Option(help="Simulated fingertip: a preset's name or its TOML file.")
-    ] = "white-noise",
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
-    material_file: MaterialFiles = None,
-) -> None:
+
+
+def _press(values: dict[str, Any], as_json: bool) -> None:
     """Press with the dual-loop controller; log to MCAP; report FTE and CDE.
 
     Writes OUT/RUN-ID/ with run.mcap, report.png and summary.json. Ctrl-C, SIGTERM and
     SIGHUP retract, close the log and write the summary (exit 130, 143, 129).
     """
-    from catchctl.runtime.press_config import DEFAULT_MATERIAL, PressConfig, check_press_config
+    from catchctl.runtime.press_config import check_press_config
 
-    if material is None and not as_json:
-        if device == "replay":
+    if values["material"] is None and not as_json:
+        if values["device"] == "replay":
             typer.echo("material: the replayed log's (choose with --material)")
         else:
             typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
-    cfg = PressConfig(
-        material=material,
-        target_force_n=target_force,
-        profile=profile,
-        duration_s=duration,
-        template=template,
-        gains=gains,
-        calibration=calibration,
-        seed=seed,
-        device=device,
-        out=out,
-        run_id=run_id,
-        noise_n=noise_n,
-        fingertip=fingertip,
-        material_files=tuple(material_file or ()),
-        station_file=station,
-        replay=replay,
-        progress=True,
-        command_line=tuple(sys.argv),
-    )
+    cfg = config_from_cli(PressConfig, values, progress=True, command_line=tuple(sys.argv))
     # the checks that need no numerics come before the numerics are imported (~0.5 s),
     # so that bad options are answered at once; run_press repeats them (it is also
     # called from Python), which costs microseconds
@@ -362,6 +268,16 @@ def press_cmd(
             raise typer.Exit(EXIT_INTERRUPTED)
         # a device fault exits 5, a safety stop 6 (errors.py)
         raise typer.Exit(outcome.error_exit_code or SafetyStop.exit_code)
+
+
+press_cmd = app.command(
+    "press",
+    **command_kwargs(
+        "catchctl press --material foam",
+        "catchctl press --material foam --calibration results/calibration-nano-foam.toml "
+        "--target-force 6 --run-id foam-6n",
+    ),
+)(user_errors(config_command(PressConfig, _press, extra=[(_JSON_SUMMARY, "material_files")])))
 
 
 devices_app = typer.Typer(

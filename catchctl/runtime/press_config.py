@@ -10,11 +10,19 @@ from Python (batch, tests) is refused with the same message in the same order.
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from catchctl.runtime.checks import SEED_MAX, check_float, check_int
+from catchctl.core.defaults import DEFAULT_MATERIAL, SAMPLE_TIMES_S
+from catchctl.core.names import PROFILES
+from catchctl.core.options import Key, option
+from catchctl.errors import InputError
+from catchctl.runtime.checks import SEED_MAX
+from catchctl.runtime.config_checks import check_ranges
 from catchctl.runtime.outputs import check_output_dir, check_run_id
 from catchctl.sensing.presets import DEFAULT_FINGERTIP, load_fingertip
 
@@ -33,37 +41,189 @@ __all__ = [
 ]
 
 DEFAULT_GAINS = "0.2,0.5"
-DEFAULT_MATERIAL = "nano-foam"
 MAX_DURATION_S = 3600.0
 """Longest press, s: an hour of station time (the paper's press is 17 s)."""
 MAX_NOISE_N = 10.0
 """Largest simulated taxel noise sd, N (the fingertip's is 0.005 N)."""
-SAMPLE_TIMES_S = (5.0, 9.0, 13.0, 17.0)
+PROTOCOL_NOISE_N = 0.005
+"""A protocol's taxel noise when it names none, N (the white-noise preset's)."""
+
+
+def _positive(x: float) -> bool:
+    return math.isfinite(x) and x > 0
+
+
+def _increasing_positive(xs: Sequence[float]) -> bool:
+    return (
+        len(xs) > 0
+        and all(_positive(x) for x in xs)
+        and all(b > a for a, b in itertools.pairwise(xs))
+    )
+
+
+def _fingertip_ok(text: str) -> bool:
+    try:
+        load_fingertip(text)
+    except InputError:
+        return False
+    return True
+
+
+def _template_ok(text: str) -> bool:
+    # the numerics are imported when a protocol is checked, not when help is shown
+    from catchctl.model.templates import parse_template
+
+    try:
+        parse_template(text)
+    except InputError:
+        return False
+    return True
 
 
 @dataclass(frozen=True)
 class PressConfig:
-    """Everything a press needs; the CLI builds one from its options."""
+    """Everything a press needs; the one place a press option is defined.
 
-    material: str | None = None
-    target_force_n: float | None = None
-    profile: str = "step"
-    duration_s: float = 17.0
-    template: str = "sphere:13"
-    gains: str = DEFAULT_GAINS
-    calibration: Path | None = None
-    seed: int = 0
-    device: str = "sim"
-    out: Path = Path("results")
-    run_id: str | None = None
-    noise_n: float | None = None
+    The CLI's options (``catchctl press --help``), their range checks
+    (:func:`check_press_config`) and a batch protocol's ``[press]`` keys are built from
+    the fields' :func:`~catchctl.core.options.option` metadata; a field without it is
+    set from Python only.
+    """
+
+    material: str | None = option(
+        None,
+        help="Material name, alias (foam = nano-foam) or TOML file; a replay's own "
+        "material with --device replay.",
+        show_default=DEFAULT_MATERIAL,
+        metavar="NAME",
+    )
+    target_force_n: float | None = option(
+        None,
+        cli="--target-force",
+        help="Target resultant force, N; at most the material's maximum force.",
+        show_default="the material's target force",
+        metavar="N",
+        unit="N",
+        protocol=Key(
+            "number",
+            allowed="a number > 0 (N); absent: each material's target force",
+            check=_positive,
+            doc="Target resultant force, N.",
+        ),
+    )
+    profile: str = option(
+        "step",
+        help="Target force profile: step, ramp or sine.",
+        metavar="KIND",
+        choices=PROFILES,
+        protocol=Key("str", doc="Target force profile."),
+    )
+    duration_s: float = option(
+        17.0,
+        cli="--duration",
+        help="Duration, s (0 < S <= 3600).",
+        metavar="S",
+        unit="s",
+        lo=0.0,
+        lo_open=True,
+        hi=MAX_DURATION_S,
+        protocol=Key("number", doc="Length of each press, s of station time."),
+    )
+    template: str = option(
+        "sphere:13",
+        help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).",
+        metavar="SHAPE",
+        protocol=Key(
+            "str",
+            allowed="flat, flat:R, sphere:R or cylinder:R (R in mm)",
+            check=_template_ok,
+            doc="Fingertip shape.",
+        ),
+    )
+    gains: str = option(
+        DEFAULT_GAINS,
+        help="Admittance gains λ1,λ2 (λ1 > 0, 0 < λ2 < 1).",
+        metavar="L1,L2",
+        protocol=Key(
+            "gains",
+            allowed="'lambda1,lambda2' or [lambda1, lambda2] with lambda1 > 0 and "
+            "0 < lambda2 < 1",
+            doc="Admittance gains λ1, λ2.",
+        ),
+    )
+    calibration: Path | None = option(
+        None,
+        help="Calibration file from catchctl calibrate (θ̂).",
+        show_default="θ from the material library",
+        metavar="FILE",
+    )
+    seed: int = option(
+        0,
+        help="Seed of the simulated sensor noise (0 to 4294967295).",
+        metavar="N",
+        lo=0,
+        hi=SEED_MAX,
+    )
+    device: str = option(
+        "sim", help="sim (built-in plant), hardware or replay.", metavar="DEVICE"
+    )
+    station_file: Path | None = option(
+        None, cli="--station", help="Station file, needed by --device hardware.", metavar="FILE"
+    )
+    replay: Path | None = option(None, help="run.mcap, needed by --device replay.", metavar="FILE")
+    out: Path = option(Path("results"), help="Results folder.", metavar="DIR")
+    run_id: str | None = option(
+        None,
+        help="Name of the run folder inside --out (one folder name, no path).",
+        show_default="press-MATERIAL-UTC-TIME-sSEED",
+        metavar="NAME",
+    )
+    noise_n: float | None = option(
+        None,
+        help="Simulated taxel force noise sd, N (0 to 10).",
+        # a "[default: ...]" written into the help is eaten as rich markup
+        show_default="the preset's",
+        metavar="N",
+        unit="N",
+        lo=0.0,
+        hi=MAX_NOISE_N,
+        protocol=Key(
+            "number",
+            default=PROTOCOL_NOISE_N,
+            doc="Simulated taxel force noise sd, N (device sim); overrides the fingertip "
+            "preset's white noise.",
+        ),
+    )
     """Taxel white-noise sd, N; None: the fingertip preset's."""
-    fingertip: str = DEFAULT_FINGERTIP
+    fingertip: str = option(
+        DEFAULT_FINGERTIP,
+        help="Simulated fingertip: a preset's name or its TOML file.",
+        protocol=Key(
+            "str",
+            allowed="a fingertip preset name (ideal, white-noise, px6ax-realistic, …) or "
+            "preset file",
+            check=_fingertip_ok,
+            doc="Simulated fingertip preset (device sim); docs/sensing.md.",
+        ),
+    )
     """Fingertip preset name or preset file (simulation)."""
-    sample_times_s: tuple[float, ...] = SAMPLE_TIMES_S
-    material_files: tuple[Path, ...] = ()
-    station_file: Path | None = None
-    replay: Path | None = None
+    sample_times_s: tuple[float, ...] = option(
+        SAMPLE_TIMES_S,
+        cli=None,
+        help="Times at which FTE and CDE are reported, s.",
+        unit="s",
+        protocol=Key(
+            "numbers",
+            allowed="increasing numbers in (0, duration_s] (s)",
+            check=_increasing_positive,
+        ),
+    )
+    material_files: tuple[Path, ...] = option(
+        (),
+        cli="--material-file",
+        help="Extra material TOML file(s); their materials join the library.",
+        metavar="FILE",
+    )
     theta_override: Theta | None = None
     progress: bool = False
     command_line: tuple[str, ...] = ()
@@ -93,10 +253,7 @@ def check_press_config(cfg: PressConfig) -> FingertipParams:
     InputError, OutputError
         One line naming the option or file and what is allowed.
     """
-    check_float("--duration", cfg.duration_s, 0.0, MAX_DURATION_S, lo_open=True, unit="s")
-    if cfg.noise_n is not None:
-        check_float("--noise-n", cfg.noise_n, 0.0, MAX_NOISE_N, unit="N")
-    check_int("--seed", cfg.seed, 0, SEED_MAX)
+    check_ranges(cfg)
     if cfg.run_id is not None:
         check_run_id(cfg.run_id)
     check_output_dir(cfg.out)
