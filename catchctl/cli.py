@@ -7,7 +7,6 @@ input.
 
 from __future__ import annotations
 
-import inspect
 import json
 import sys
 from pathlib import Path
@@ -18,7 +17,7 @@ import typer
 import catchctl
 from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
-from catchctl.commands.options import config_command, config_from_cli
+from catchctl.commands.options import config_command, config_from_cli, flag
 from catchctl.core.defaults import DEFAULT_MATERIAL
 from catchctl.errors import (
     EXIT_INTERRUPTED,
@@ -198,12 +197,7 @@ def simulate_cmd(
     typer.echo(result.summary())
 
 
-_JSON_SUMMARY = inspect.Parameter(
-    "as_json",
-    inspect.Parameter.KEYWORD_ONLY,
-    default=False,
-    annotation=Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")],
-)
+_JSON_SUMMARY = flag("as_json", "--json", "Print the summary as JSON.")
 
 
 def _press(values: dict[str, Any], as_json: bool) -> None:

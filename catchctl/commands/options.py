@@ -23,7 +23,7 @@ import typer
 
 from catchctl.core.options import SAME, Option, options
 
-__all__ = ["cli_parameters", "config_command", "config_from_cli"]
+__all__ = ["cli_parameters", "config_command", "config_from_cli", "flag"]
 
 
 def _field_type(cls: Any, f: dataclasses.Field[Any]) -> Any:
@@ -58,6 +58,14 @@ def _parameter(cls: Any, f: dataclasses.Field[Any], opt: Option) -> inspect.Para
     info = typer.Option(opt.flag(f.name), **kw)
     return inspect.Parameter(
         f.name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=Annotated[tp, info]
+    )
+
+
+def flag(name: str, cli: str, help: str) -> inspect.Parameter:
+    """A command's own on/off flag (e.g. ``--json``), for ``config_command``'s ``extra``."""
+    info = typer.Option(cli, help=help)
+    return inspect.Parameter(
+        name, inspect.Parameter.KEYWORD_ONLY, default=False, annotation=Annotated[bool, info]
     )
 
 

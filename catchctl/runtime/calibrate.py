@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 import catchctl
+from catchctl.core.names import CHANNELS, PARAM_NAMES
 from catchctl.devices.protocol import (
     ForceCommand,
     SensorFrame,
@@ -43,7 +44,6 @@ from catchctl.errors import (
     InputError,
     LogFormatError,
     MaterialError,
-    OutputError,
 )
 from catchctl.identification.batch import (
     DEFAULT_BLOCK_S,
@@ -55,7 +55,6 @@ from catchctl.identification.batch import (
 )
 from catchctl.identification.excitation import (
     DEFAULT_SEQUENCE,
-    KINDS,
     ExcitationProgram,
     make_program,
 )
@@ -89,15 +88,16 @@ from catchctl.model.material import Material, Theta
 from catchctl.recording import schemas
 from catchctl.recording.reader import open_run
 from catchctl.recording.writer import RunRecorder
+from catchctl.runtime.calibrate_config import CalibrateConfig
+from catchctl.runtime.calibrate_config import check_calibrate_config as _validate
+from catchctl.runtime.calibrate_config import check_calibrate_outputs as _check_outputs
 from catchctl.runtime.calibration_file import (
     CalibrationRecord,
     keep_previous,
     write_calibration,
 )
-from catchctl.runtime.checks import SEED_MAX, check_float, check_int
 from catchctl.runtime.files import atomic_write_bytes
 from catchctl.runtime.open_loop import CONTROL_DT_S
-from catchctl.runtime.outputs import check_output_dir
 from catchctl.runtime.plausible import check_material
 from catchctl.runtime.run_loop import ProgressLines
 from catchctl.runtime.signals import deferred_signals
@@ -115,96 +115,10 @@ __all__ = [
     "run_excitation",
 ]
 
-CHANNELS = ("auto", "field", "face")
-MAX_RUNS = 100
-"""Most excitation programs in one calibrate."""
-PARAM_NAMES = ("epsilon", "a1", "a2", "lambda")
 _FACE_START_FACTORS = np.array([2.0, 0.5, 2.0, 0.5])
 _FACE_START_LAYER = 0.5
 # relative Tikhonov weights of the two traction reconstructions (face_only.traction_inverse)
 _FACE_SMOOTHING = (1e-4, 1e-2)
-
-
-@dataclass(frozen=True)
-class CalibrateConfig:
-    """Everything ``calibrate`` needs; the CLI builds one from its options.
-
-    Attributes
-    ----------
-    material : str
-        Material name, alias or TOML file.
-    runs : int
-        Excitation programs to run now (0: replayed data only).
-    programs : tuple of str
-        Kinds to run, in turn (default :data:`~excitation.DEFAULT_SEQUENCE`).
-    replay : tuple of Path
-        Recorded runs to stack with the new ones.
-    device : str
-        ``"sim"`` (the only station that takes force commands).
-    out : Path
-        Results folder.
-    calibration_file : Path or None
-        Where to write the calibration (default ``<out>/calibration-<material>.toml``).
-    channel : {"auto", "field", "face"}
-        Full field, contact face only, or the field when every run has it.
-    force_source : {"taxels", "field"}
-        Full-field channel: the force from the taxels (what a rig measures) or from the
-        field channel's traction (the simulator's ground truth).
-    duration_s : float
-        Length of each excitation, s.
-    frame_rate_hz : float
-        Simulator frame rate (60: the fingertip's; faster for an idealised camera).
-    noise_n, displacement_noise_mm, quantum_n : float
-        Simulated taxel noise (N), displacement noise (mm) and force resolution (N).
-    seed : int
-        Seed of the simulated noise and of the step programs.
-    force : bool
-        Write the calibration file even when the data do not determine θ
-        (``trustworthy = false``).
-    rel_tol : float
-        Largest 95 % half-width, relative to the value, of a trustworthy estimate.
-    filter_rate : float
-        The regressor filter's pole ``L′``, 1/s.
-    block_s : float
-        Time blocks of the covariance, s.
-    figure : bool
-        Draw ``report.png``.
-    progress : bool
-        Progress bar on stderr.
-    lateral_spacing_mm, depth_cells : float, int, optional
-        Simulator grid (default: the sample's default grid, 2 mm and 12 cells).
-    """
-
-    material: str = "nano-foam"
-    runs: int = 3
-    programs: tuple[str, ...] = ()
-    replay: tuple[Path, ...] = ()
-    device: str = "sim"
-    out: Path = Path("results")
-    calibration_file: Path | None = None
-    channel: str = "auto"
-    force_source: str = "taxels"
-    duration_s: float = 8.0
-    frame_rate_hz: float = 60.0
-    noise_n: float = 0.005
-    displacement_noise_mm: float = 0.0
-    quantum_n: float = 0.01
-    seed: int = 0
-    force: bool = False
-    rel_tol: float = 0.1
-    filter_rate: float = DEFAULT_FILTER_RATE
-    block_s: float = DEFAULT_BLOCK_S
-    figure: bool = True
-    progress: bool = False
-    lateral_spacing_mm: float | None = None
-    depth_cells: int | None = None
-    material_files: tuple[Path, ...] = ()
-    command_line: tuple[str, ...] = ()
-    fingertip: str | None = None
-    """A fingertip preset (name or TOML) for the simulator; None: the idealised sensor of
-    ``noise_n``, ``quantum_n`` and ``displacement_noise_mm``."""
-    field_noise_mm: float = 0.0
-    """Noise of the simulated full field (a camera/DIC), mm per node and frame."""
 
 
 @dataclass
@@ -452,47 +366,6 @@ def _channel_text(ident: Identification) -> str:
 
 
 # ---- validation -------------------------------------------------------------------------
-
-
-def _validate(cfg: CalibrateConfig) -> None:
-    if cfg.device != "sim" and cfg.runs > 0:
-        raise InputError(
-            f"--device {cfg.device}: calibrate drives force programs, which only the "
-            "simulator accepts in this version (use --device sim, or --runs 0 with --replay)"
-        )
-    check_int("--runs", cfg.runs, 0, MAX_RUNS)
-    if cfg.runs == 0 and not cfg.replay:
-        raise InputError("nothing to calibrate from: give --runs N >= 1 or --replay RUN.mcap")
-    if cfg.channel not in CHANNELS:
-        raise InputError(f"--channel must be one of {', '.join(CHANNELS)}, got {cfg.channel!r}")
-    if cfg.force_source not in ("taxels", "field"):
-        raise InputError(f"--force-source must be taxels or field, got {cfg.force_source!r}")
-    check_float("--duration", cfg.duration_s, 1.0, 3600.0, unit="s")
-    check_float(
-        "--frame-rate", cfg.frame_rate_hz, 0.0, 1.0 / CONTROL_DT_S, lo_open=True, unit="Hz",
-        why="the plant rate",
-    )  # fmt: skip
-    check_float("--noise-n", cfg.noise_n, 0.0, 10.0, unit="N")
-    check_float("--displacement-noise", cfg.displacement_noise_mm, 0.0, 10.0, unit="mm")
-    check_float("--quantum", cfg.quantum_n, 0.0, 10.0, unit="N")
-    check_float("--field-noise", cfg.field_noise_mm, 0.0, 10.0, unit="mm")
-    check_float("--rel-tol", cfg.rel_tol, 0.0, 10.0, lo_open=True)
-    check_int("--seed", cfg.seed, 0, SEED_MAX)
-    if cfg.lateral_spacing_mm is not None:
-        check_float("--sim-spacing", cfg.lateral_spacing_mm, 0.5, 20.0, unit="mm")
-    if cfg.depth_cells is not None:
-        check_int("--sim-depth-cells", cfg.depth_cells, 2, 200)
-    for k in cfg.programs:
-        if k not in KINDS:
-            raise InputError(f"unknown program {k!r}; use one of {', '.join(KINDS)}")
-
-
-def _check_outputs(cfg: CalibrateConfig, cal_path: Path) -> None:
-    """Can the results folder and the calibration file be written? Before anything runs."""
-    check_output_dir(cfg.out)
-    if cal_path.is_dir():
-        raise OutputError(f"--calibration-file {cal_path}: is a folder, not a file")
-    check_output_dir(cal_path.parent, option="--calibration-file")
 
 
 # ---- runs -------------------------------------------------------------------------------
