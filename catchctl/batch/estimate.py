@@ -104,6 +104,8 @@ class Measurement:
 
 
 def _probe_spec(run: RunSpec, out: Path, n: int, length_s: float) -> dict[str, Any]:
+    from catchctl.batch.tasks import with_config
+
     spec = run.to_dict(out)
     spec["run_id"] = f"probe-{n}-{run.run_id}"
     p = dict(spec["params"])
@@ -118,7 +120,7 @@ def _probe_spec(run: RunSpec, out: Path, n: int, length_s: float) -> dict[str, A
         p["runs"] = 1
     spec["params"] = p
     spec["duration_s"] = length_s
-    return spec
+    return with_config(spec)
 
 
 def _timed(spec: dict[str, Any]) -> float:

@@ -202,6 +202,11 @@ def _materials(check: Checker, names: Sequence[str], files: Sequence[Path]) -> l
     return out
 
 
+def _json(value: Any) -> Any:
+    """A setting as a plan's JSON value (a sequence as a list)."""
+    return list(value) if isinstance(value, tuple) else value
+
+
 def _safe(text: str) -> str:
     return re.sub(r"[^a-z0-9.+-]+", "-", text.lower()).strip("-")
 
@@ -300,8 +305,7 @@ def _runs(
                 needs=(),
                 params={
                     "device": device,
-                    **{k: v for k, v in calibrate.items() if k != "enabled"},
-                    "programs": list(calibrate["programs"]),
+                    **{k: _json(v) for k, v in calibrate.items() if k != "enabled"},
                 },
                 files=files,
             )
@@ -314,14 +318,7 @@ def _runs(
                 params = {
                     "device": device,
                     "calibration": press_calibration,
-                    "target_force_n": s["target_force_n"],
-                    "profile": s["profile"],
-                    "duration_s": s["duration_s"],
-                    "template": s["template"],
-                    "gains": s["gains"],
-                    "noise_n": s["noise_n"],
-                    "fingertip": s["fingertip"],
-                    "sample_times_s": list(s["sample_times_s"]),
+                    **{k: _json(s[k]) for k in PRESS_FIELDS},
                 }
                 add(
                     kind="press",

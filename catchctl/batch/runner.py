@@ -45,7 +45,7 @@ from catchctl.batch.state import (
     check_run,
     move_aside,
 )
-from catchctl.batch.tasks import execute_run, worker_init
+from catchctl.batch.tasks import execute_run, with_config, worker_init
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
 from catchctl.runtime.outputs import check_output_dir
@@ -581,7 +581,7 @@ def _spec_for(
     if r.kind == "analyze":
         spec["inputs_complete"] = [n for n in r.needs if status[n] in ("done", "skipped")]
         spec["workers"] = local_jobs or 1
-    return spec
+    return with_config(spec)
 
 
 def _loop(

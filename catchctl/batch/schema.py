@@ -9,7 +9,7 @@ Values are checked as data; nothing is evaluated.
 
 from __future__ import annotations
 
-import itertools
+import functools
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -17,9 +17,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from catchctl.control.gains import parse_gains
-from catchctl.control.press_controller import PROFILES
+from catchctl.core.names import CHANNELS, DEVICES, EXCITATION_KINDS, FORCE_SOURCES, PROFILES
+from catchctl.core.names import RUN_KINDS as KINDS
+from catchctl.core.options import SAME, Option, options
 from catchctl.errors import InputError
-from catchctl.model.templates import parse_template
+from catchctl.runtime.calibrate_config import CalibrateConfig
+from catchctl.runtime.press_config import PressConfig, template_ok
 
 __all__ = [
     "CALIBRATION_CHANNELS",
@@ -38,18 +41,13 @@ __all__ = [
     "Checker",
     "Field",
     "ProtocolError",
+    "protocol_fields",
     "show",
 ]
 
-DEVICES = ("sim", "replay", "hardware")
-KINDS = ("calibrate", "press", "analyze")
 CALIBRATION_SOURCES = ("batch", "library")
-# as catchctl.runtime.calibrate.CHANNELS and catchctl.identification.excitation.KINDS
-# (tests/test_batch.py checks that they agree); not imported: that costs ~0.9 s of
-# scipy imports on every --dry-run
-CALIBRATION_CHANNELS = ("auto", "field", "face")
-CALIBRATION_PROGRAMS = ("constant", "step", "ramp", "multisine", "chirp")
-FORCE_SOURCES = ("taxels", "field")
+CALIBRATION_CHANNELS = CHANNELS
+CALIBRATION_PROGRAMS = EXCITATION_KINDS
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9._+-]*$")
 NAME_RULE = "lower-case letters, digits and . _ + - (starting with a letter or digit)"
 REQUIRED = object()
@@ -92,22 +90,6 @@ class Field:
     doc: str = ""
 
 
-def _positive(x: float) -> bool:
-    return math.isfinite(x) and x > 0
-
-
-def _non_negative(x: float) -> bool:
-    return math.isfinite(x) and x >= 0
-
-
-def _increasing_positive(xs: Sequence[float]) -> bool:
-    return (
-        len(xs) > 0
-        and all(_positive(x) for x in xs)
-        and all(b > a for a, b in itertools.pairwise(xs))
-    )
-
-
 def _distinct_positive(xs: Sequence[float]) -> bool:
     return len(xs) > 0 and all(_positive(x) for x in xs) and len(set(xs)) == len(xs)
 
@@ -116,78 +98,54 @@ def _distinct(xs: Sequence[Any]) -> bool:
     return len(xs) > 0 and len(set(xs)) == len(xs)
 
 
-def _fingertip_ok(text: str) -> bool:
-    from catchctl.sensing.presets import load_fingertip
-
-    try:
-        load_fingertip(text)
-    except InputError:
-        return False
-    return True
+def _positive(x: float) -> bool:
+    return math.isfinite(x) and x > 0
 
 
-def _template_ok(text: str) -> bool:
-    try:
-        parse_template(text)
-    except InputError:
-        return False
-    return True
+def _in_range(opt: Option, lo: float | None, value: float) -> bool:
+    return opt.in_range(value, lo)
 
 
-PRESS_FIELDS: dict[str, Field] = {
-    "target_force_n": Field(
-        "number",
-        None,
-        "a number > 0 (N); absent: each material's target force",
-        check=_positive,
-        doc="Target resultant force, N.",
-    ),
-    "profile": Field(
-        "str", "step", ", ".join(PROFILES), choices=PROFILES, doc="Target force profile."
-    ),
-    "duration_s": Field(
-        "number",
-        17.0,
-        "a number > 0 (s)",
-        check=_positive,
-        doc="Length of each press, s of station time.",
-    ),
-    "template": Field(
-        "str",
-        "sphere:13",
-        "flat, flat:R, sphere:R or cylinder:R (R in mm)",
-        check=_template_ok,
-        doc="Fingertip shape.",
-    ),
-    "gains": Field(
-        "gains",
-        "0.2,0.5",
-        "'lambda1,lambda2' or [lambda1, lambda2] with lambda1 > 0 and 0 < lambda2 < 1",
-        doc="Admittance gains λ1, λ2.",
-    ),
-    "noise_n": Field(
-        "number",
-        0.005,
-        "a number >= 0 (N)",
-        check=_non_negative,
-        doc="Simulated taxel force noise sd, N (device sim); overrides the fingertip "
-        "preset's white noise.",
-    ),
-    "fingertip": Field(
-        "str",
-        "white-noise",
-        "a fingertip preset name (ideal, white-noise, px6ax-realistic, …) or preset file",
-        check=_fingertip_ok,
-        doc="Simulated fingertip preset (device sim); docs/sensing.md.",
-    ),
-    "sample_times_s": Field(
-        "numbers",
-        (5.0, 9.0, 13.0, 17.0),
-        "increasing numbers in (0, duration_s] (s)",
-        check=_increasing_positive,
-        doc="Times at which FTE and CDE are reported, s.",
-    ),
-}
+def _allowed(opt: Option, kind: str, lo: float | None) -> str:
+    if opt.choices:
+        return ", ".join(opt.choices)
+    if kind == "bool":
+        return "true or false"
+    if kind in ("int", "number"):
+        return opt.range_text(kind == "int", lo)
+    return "any text"
+
+
+def protocol_fields(cls: Any) -> dict[str, Field]:
+    """The protocol keys of config class ``cls``: its options with a ``protocol`` key.
+
+    Type, default, allowed values, range and documentation all come from the field's
+    :class:`~catchctl.core.options.Option` (its :class:`~catchctl.core.options.Key`
+    overrides what differs in a protocol), so a new option with a key is a new protocol
+    key without another edit.
+    """
+    out: dict[str, Field] = {}
+    for f, opt in options(cls):
+        key = opt.protocol
+        if key is None:
+            continue
+        check = key.check
+        ranged = opt.lo is not None or opt.hi is not None or key.lo is not None
+        if check is None and ranged and key.kind in ("int", "number"):
+            check = functools.partial(_in_range, opt, key.lo)
+        out[f.name] = Field(
+            key.kind,
+            f.default if key.default is SAME else key.default,
+            key.allowed or _allowed(opt, key.kind, key.lo),
+            choices=opt.choices,
+            check=check,
+            doc=key.doc or opt.help,
+        )
+    return out
+
+
+PRESS_FIELDS: dict[str, Field] = protocol_fields(PressConfig)
+"""The press settings of a protocol ([press], [[conditions]]): :class:`PressConfig`'s."""
 
 SCHEMA: dict[str, dict[str, Field]] = {
     "": {
@@ -249,67 +207,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "calibrate": {
         "enabled": Field("bool", True, "true or false", doc="Calibrate each material first."),
-        "runs": Field(
-            "int",
-            3,
-            "an integer >= 1",
-            check=lambda n: n >= 1,
-            doc="Excitation runs per material, stacked (historical replay).",
-        ),
-        "duration_s": Field(
-            "number",
-            8.0,
-            "a number >= 1 (s)",
-            check=lambda x: math.isfinite(x) and x >= 1,
-            doc="Length of each excitation run, s of station time.",
-        ),
-        "programs": Field(
-            "strings",
-            (),
-            ", ".join(CALIBRATION_PROGRAMS),
-            choices=CALIBRATION_PROGRAMS,
-            check=lambda xs: len(xs) > 0,
-            doc="Excitation kinds, used in turn; absent: calibrate's default "
-            "sequence (multisine, chirp, step, ramp).",
-        ),
-        "channel": Field(
-            "str",
-            "auto",
-            ", ".join(CALIBRATION_CHANNELS),
-            choices=CALIBRATION_CHANNELS,
-            doc="field: φ on every node (simulator, camera/DIC); face: the "
-            "contact face alone (a fingertip); auto: field when every run has it.",
-        ),
-        "force_source": Field(
-            "str",
-            "taxels",
-            ", ".join(FORCE_SOURCES),
-            choices=FORCE_SOURCES,
-            doc="Full field: the force from the taxels (as on a rig) or from "
-            "the field channel (the simulator's ground truth).",
-        ),
-        "noise_n": Field(
-            "number",
-            0.005,
-            "a number >= 0 (N)",
-            check=_non_negative,
-            doc="Simulated taxel force noise sd, N.",
-        ),
-        "rel_tol": Field(
-            "number",
-            0.1,
-            "a number > 0",
-            check=_positive,
-            doc="Largest relative 95 % half-width of a trusted θ̂.",
-        ),
-        "force": Field(
-            "bool",
-            False,
-            "true or false",
-            doc="Write the calibration file even when θ̂ is not trustworthy "
-            "(marked trustworthy = false); else such a calibration fails.",
-        ),
-        "figure": Field("bool", True, "true or false", doc="Draw each calibration's report.png."),
+        **protocol_fields(CalibrateConfig),
     },
     "press": {
         "enabled": Field(
@@ -366,7 +264,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
             "strings",
             None,
             "flat, flat:R, sphere:R or cylinder:R",
-            check=lambda xs: _distinct(xs) and all(map(_template_ok, xs)),
+            check=lambda xs: _distinct(xs) and all(map(template_ok, xs)),
             doc="Fingertips.",
         ),
     },

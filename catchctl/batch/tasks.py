@@ -11,22 +11,31 @@ that file is what makes the run complete for ``--resume`` (:mod:`catchctl.batch.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import os
 import signal
 import socket
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 from catchctl.batch.state import MARKER
+from catchctl.core.options import from_data, protocol_keys, to_data
 from catchctl.errors import CatchctlError
+from catchctl.runtime.calibrate_config import CalibrateConfig
 from catchctl.runtime.files import atomic_write_text
+from catchctl.runtime.press_config import PressConfig
 
-__all__ = ["calibration_file", "execute_run", "worker_init"]
+__all__ = [
+    "calibrate_config",
+    "calibration_file",
+    "execute_run",
+    "press_config",
+    "with_config",
+    "worker_init",
+]
 
 _INTERRUPT = {"active": False, "raised": False}
 
@@ -64,44 +73,86 @@ class _Interrupted(Exception):
     """A run that ended by Ctrl-C: incomplete, to be done again on --resume."""
 
 
-def _press(spec: dict[str, Any], out: Path) -> dict[str, Any]:
-    from catchctl.runtime.press import PressConfig, run_press
-
-    p, files = spec["params"], spec["files"]
-    kwargs: dict[str, Any] = {
-        "material": spec["material"],
-        "target_force_n": p["target_force_n"],
-        "profile": p["profile"],
-        "duration_s": p["duration_s"],
-        "template": p["template"],
-        "gains": p["gains"],
-        "seed": spec["seed"],
-        "device": p["device"],
-        "out": out,
-        "run_id": spec["run_id"],
-        "noise_n": p["noise_n"],
-        # plans written before fingertip presets have no "fingertip": the former sensor
-        "fingertip": p.get("fingertip", "white-noise"),
-        "sample_times_s": tuple(p["sample_times_s"]),
-        "material_files": tuple(Path(f) for f in files.get("material_files") or ()),
-        "progress": False,
-        "command_line": ("catchctl", "batch", str(spec.get("protocol", ""))),
+def _settings(cls: Any, params: dict[str, Any]) -> dict[str, Any]:
+    """The plan's settings that are protocol keys of config class ``cls``."""
+    return {
+        k: tuple(v) if isinstance(v, list) else v
+        for k, v in params.items()
+        if k in protocol_keys(cls)
     }
-    if p["calibration"] == "batch":
-        kwargs["calibration"] = calibration_file(out, spec["material"])
-    if files.get("station"):
-        kwargs["station_file"] = Path(files["station"])
+
+
+def _files(spec: dict[str, Any]) -> tuple[Path, ...]:
+    return tuple(Path(f) for f in spec["files"].get("material_files") or ())
+
+
+def _command_line(spec: dict[str, Any]) -> tuple[str, ...]:
+    return ("catchctl", "batch", str(spec.get("protocol", "")))
+
+
+def press_config(spec: dict[str, Any]) -> PressConfig:
+    """The :class:`PressConfig` of a press spec: its settings, identity and files."""
+    p, files, out = spec["params"], spec["files"], Path(spec["out"])
+    replay = None
     if p["device"] == "replay":
-        kwargs["replay"] = Path(files["replay_from"]) / spec["run_id"] / "run.mcap"
-    names = {f.name for f in dataclasses.fields(PressConfig)}
-    if "extra_metadata" in names:
+        replay = Path(files["replay_from"]) / spec["run_id"] / "run.mcap"
+    return PressConfig(
+        material=spec["material"],
+        seed=spec["seed"],
+        device=p["device"],
+        out=out,
+        run_id=spec["run_id"],
+        calibration=calibration_file(out, spec["material"])
+        if p["calibration"] == "batch"
+        else None,
+        station_file=Path(files["station"]) if files.get("station") else None,
+        replay=replay,
+        material_files=_files(spec),
+        command_line=_command_line(spec),
         # the log's catchctl.run record then says which trial and condition this was
-        kwargs["extra_metadata"] = {
+        extra_metadata={
             "trial": spec["trial"],
             "condition": spec["condition"],
             "batch": spec.get("batch"),
-        }
-    result = run_press(PressConfig(**kwargs))
+        },
+        **_settings(PressConfig, p),
+    )
+
+
+def calibrate_config(spec: dict[str, Any]) -> CalibrateConfig:
+    """The :class:`CalibrateConfig` of a calibration spec: its settings, identity, files."""
+    out = Path(spec["out"])
+    return CalibrateConfig(
+        material=spec["material"],
+        device=spec["params"]["device"],
+        seed=spec["seed"],
+        # calibrate names its own sub-folders (time-stamped); the batch's unit is run_dir
+        out=out / spec["run_id"],
+        calibration_file=calibration_file(out, spec["material"]),
+        material_files=_files(spec),
+        command_line=_command_line(spec),
+        **_settings(CalibrateConfig, spec["params"]),
+    )
+
+
+_CONFIGS: dict[str, Callable[[dict[str, Any]], Any]] = {
+    "press": press_config,
+    "calibrate": calibrate_config,
+}
+
+
+def with_config(spec: dict[str, Any]) -> dict[str, Any]:
+    """``spec`` with its run's config as data (``"config"``: ``to_data(cfg)``), what a
+    worker rebuilds the config from; an analysis has none."""
+    if spec["kind"] in _CONFIGS:
+        spec["config"] = to_data(_CONFIGS[spec["kind"]](spec))
+    return spec
+
+
+def _press(spec: dict[str, Any], out: Path) -> dict[str, Any]:
+    from catchctl.runtime.press import run_press
+
+    result = run_press(from_data(PressConfig, spec["config"]))
     if result.outcome.interrupted:
         raise _Interrupted(result.outcome.stop_reason or "interrupted")
     s = result.summary
@@ -116,34 +167,13 @@ def _press(spec: dict[str, Any], out: Path) -> dict[str, Any]:
 
 def _calibrate(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     from catchctl.errors import CalibrationError
-    from catchctl.runtime.calibrate import CalibrateConfig, calibrate
+    from catchctl.runtime.calibrate import calibrate
 
-    p, files = spec["params"], spec["files"]
+    cfg = from_data(CalibrateConfig, spec["config"])
     run_dir = out / spec["run_id"]
-    # calibrate names its own sub-folders (time-stamped); the batch's unit is run_dir
     run_dir.mkdir(parents=True, exist_ok=False)
     target = calibration_file(out, spec["material"])
-    result = calibrate(
-        CalibrateConfig(
-            material=spec["material"],
-            runs=p["runs"],
-            programs=tuple(p["programs"]),
-            device=p["device"],
-            out=run_dir,
-            calibration_file=target,
-            channel=p["channel"],
-            force_source=p["force_source"],
-            duration_s=p["duration_s"],
-            noise_n=p["noise_n"],
-            seed=spec["seed"],
-            force=p["force"],
-            rel_tol=p["rel_tol"],
-            figure=p["figure"],
-            progress=False,
-            material_files=tuple(Path(f) for f in files.get("material_files") or ()),
-            command_line=("catchctl", "batch", str(spec.get("protocol", ""))),
-        )
-    )
+    result = calibrate(cfg)
     if not result.calibration_written:
         raise CalibrationError(result.failure)
     logs = [r.path for r in result.runs if not r.replayed]

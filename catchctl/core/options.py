@@ -26,6 +26,7 @@ __all__ = [
     "from_data",
     "option",
     "options",
+    "protocol_keys",
     "to_data",
 ]
 
@@ -147,9 +148,7 @@ class Option:
         return text + (f" ({self.unit})" if self.unit else "")
 
 
-def option(
-    default: Any = MISSING, *, default_factory: Any = MISSING, **meta: Any
-) -> Any:
+def option(default: Any = MISSING, *, default_factory: Any = MISSING, **meta: Any) -> Any:
     """A dataclass field with an :class:`Option` (``meta``: its attributes)."""
     return dataclasses.field(
         default=default, default_factory=default_factory, metadata={OPTION: Option(**meta)}
@@ -159,6 +158,11 @@ def option(
 def options(cls: Any) -> list[tuple[dataclasses.Field[Any], Option]]:
     """The fields of dataclass ``cls`` that are options, in order, with their options."""
     return [(f, f.metadata[OPTION]) for f in dataclasses.fields(cls) if OPTION in f.metadata]
+
+
+def protocol_keys(cls: Any) -> tuple[str, ...]:
+    """The fields of dataclass ``cls`` that are keys of a batch protocol, in order."""
+    return tuple(f.name for f, opt in options(cls) if opt.protocol is not None)
 
 
 def _plain(value: Any) -> Any:

@@ -111,9 +111,7 @@ class CalibrateConfig:
         metavar="N",
         lo=0,
         hi=MAX_RUNS,
-        protocol=Key(
-            "int", lo=1, doc="Excitation runs per material, stacked (historical replay)."
-        ),
+        protocol=Key("int", lo=1, doc="Excitation runs per material, stacked (historical replay)."),
     )
     replay: tuple[Path, ...] = option(
         (),

@@ -38,6 +38,8 @@ __all__ = [
     "SAMPLE_TIMES_S",
     "PressConfig",
     "check_press_config",
+    "fingertip_ok",
+    "template_ok",
 ]
 
 DEFAULT_GAINS = "0.2,0.5"
@@ -61,7 +63,8 @@ def _increasing_positive(xs: Sequence[float]) -> bool:
     )
 
 
-def _fingertip_ok(text: str) -> bool:
+def fingertip_ok(text: str) -> bool:
+    """Is ``text`` a fingertip preset's name or preset file?"""
     try:
         load_fingertip(text)
     except InputError:
@@ -69,7 +72,8 @@ def _fingertip_ok(text: str) -> bool:
     return True
 
 
-def _template_ok(text: str) -> bool:
+def template_ok(text: str) -> bool:
+    """Is ``text`` a fingertip template (``sphere:R``, ``flat[:R]``, ``cylinder:R``)?"""
     # the numerics are imported when a protocol is checked, not when help is shown
     from catchctl.model.templates import parse_template
 
@@ -136,7 +140,7 @@ class PressConfig:
         protocol=Key(
             "str",
             allowed="flat, flat:R, sphere:R or cylinder:R (R in mm)",
-            check=_template_ok,
+            check=template_ok,
             doc="Fingertip shape.",
         ),
     )
@@ -146,8 +150,7 @@ class PressConfig:
         metavar="L1,L2",
         protocol=Key(
             "gains",
-            allowed="'lambda1,lambda2' or [lambda1, lambda2] with lambda1 > 0 and "
-            "0 < lambda2 < 1",
+            allowed="'lambda1,lambda2' or [lambda1, lambda2] with lambda1 > 0 and 0 < lambda2 < 1",
             doc="Admittance gains λ1, λ2.",
         ),
     )
@@ -164,9 +167,7 @@ class PressConfig:
         lo=0,
         hi=SEED_MAX,
     )
-    device: str = option(
-        "sim", help="sim (built-in plant), hardware or replay.", metavar="DEVICE"
-    )
+    device: str = option("sim", help="sim (built-in plant), hardware or replay.", metavar="DEVICE")
     station_file: Path | None = option(
         None, cli="--station", help="Station file, needed by --device hardware.", metavar="FILE"
     )
@@ -202,7 +203,7 @@ class PressConfig:
             "str",
             allowed="a fingertip preset name (ideal, white-noise, px6ax-realistic, …) or "
             "preset file",
-            check=_fingertip_ok,
+            check=fingertip_ok,
             doc="Simulated fingertip preset (device sim); docs/sensing.md.",
         ),
     )
