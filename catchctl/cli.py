@@ -27,6 +27,7 @@ from catchctl.errors import (
     signal_exit_code,
 )
 from catchctl.runtime.press_config import PressConfig
+from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 
 __all__ = ["app", "main", "user_errors"]
 
@@ -120,74 +121,18 @@ def _units() -> dict[str, str]:
     return UNITS
 
 
-@app.command(
-    "simulate",
-    **command_kwargs(
-        "catchctl simulate --material foam --indent-mm 2 --duration 5",
-        "catchctl simulate --material silicone-40a --force-n 8 --duration 10 --json",
-    ),
-)
-@user_errors
-def simulate_cmd(
-    material: Annotated[str, typer.Option(help="Material name, alias or TOML file.")],
-    duration: Annotated[float, typer.Option(help="Duration, s.")] = 10.0,
-    indent_mm: Annotated[
-        float | None, typer.Option("--indent-mm", help="Ramp-and-hold indentation depth, mm.")
-    ] = None,
-    force_n: Annotated[
-        float | None,
-        typer.Option("--force-n", help="Ramp-and-hold force instead of a depth (creep), N."),
-    ] = None,
-    ramp_s: Annotated[float, typer.Option("--ramp-s", help="Ramp time, s.")] = 1.0,
-    template: Annotated[
-        str, typer.Option(help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).")
-    ] = "sphere:13",
-    every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
-    seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
-    noise_n: Annotated[
-        float | None,
-        typer.Option("--noise-n", help="Taxel force noise sd, N.", show_default="0"),
-    ] = None,
-    fingertip: Annotated[
-        str | None,
-        typer.Option(help="Fingertip preset (ideal, white-noise, px6ax-realistic, …) or file."),
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
-    material_file: MaterialFiles = None,
-    reading: Annotated[
-        str,
-        typer.Option(
-            help="How the contact force enters the PDE: contact-layer (docs/model.md §1) or "
-            "traction (the superseded face-traction reading)."
-        ),
-        # a literal, not model.material.DEFAULT_READING: help must not import the numerics
-        # (tests/test_cli_startup.py); test_cli_help checks the two agree
-    ] = "contact-layer",
-) -> None:
+def _simulate(values: dict[str, Any], as_json: bool) -> None:
     """Open-loop ramp-and-hold press on the built-in plant: watch the material relax or creep.
 
     With --indent-mm the fingertip ramps to the depth and holds it: the force relaxes.
     With --force-n the force ramps and holds: the indentation creeps.
     """
-    from catchctl.runtime.checks import SEED_MAX, check_float, check_int
     from catchctl.runtime.simulate import simulate
 
-    check_float("--every", every, 0.0, 3600.0, lo_open=True, unit="s")
-    check_int("--seed", seed, 0, SEED_MAX)
-    result = simulate(
-        material=material,
-        duration_s=duration,
-        indent_mm=indent_mm,
-        force_n=force_n,
-        ramp_s=ramp_s,
-        template=template,
-        seed=seed,
-        noise_n=noise_n,
-        material_files=material_file or [],
-        progress=not as_json,
-        reading=reading,
-        fingertip=fingertip,
-    )
+    cfg = config_from_cli(SimulateConfig, values, progress=not as_json)
+    check_simulate_config(cfg)
+    result = simulate(**cfg.simulate_kwargs())
+    every = cfg.every_s
     table = result.table(every)
     if as_json:
         typer.echo(json.dumps(result.to_json(every), indent=2))
@@ -195,6 +140,23 @@ def simulate_cmd(
     typer.echo(result.header())
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     typer.echo(result.summary())
+
+
+simulate_cmd = app.command(
+    "simulate",
+    **command_kwargs(
+        "catchctl simulate --material foam --indent-mm 2 --duration 5",
+        "catchctl simulate --material silicone-40a --force-n 8 --duration 10 --json",
+    ),
+)(
+    user_errors(
+        config_command(
+            SimulateConfig,
+            _simulate,
+            extra=[(flag("as_json", "--json", "Print JSON."), "material_files")],
+        )
+    )
+)
 
 
 _JSON_SUMMARY = flag("as_json", "--json", "Print the summary as JSON.")

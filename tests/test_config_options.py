@@ -27,8 +27,12 @@ from catchctl.errors import InputError
 from catchctl.runtime.calibrate_config import CalibrateConfig, check_calibrate_config
 from catchctl.runtime.config_checks import check_ranges
 from catchctl.runtime.press_config import PressConfig
+from catchctl.runtime.simulate_config import SimulateConfig
 
 CONFIGS = (PressConfig, CalibrateConfig)
+"""The configs a batch worker receives."""
+COMMANDS = (*CONFIGS, SimulateConfig)
+"""The configs that define a command's options."""
 
 
 @dataclass(frozen=True)
@@ -112,7 +116,7 @@ def test_a_config_survives_the_trip_to_a_worker_as_data(cls: type) -> None:
     assert set(data) == {f.name for f in dataclasses.fields(cls)}
 
 
-@pytest.mark.parametrize("cls", CONFIGS)
+@pytest.mark.parametrize("cls", COMMANDS)
 def test_every_option_has_help_and_its_default_is_the_config_default(cls: type) -> None:
     params = {p.name: p for p in cli_parameters(cls)}
     for f, opt in options(cls):
@@ -121,15 +125,18 @@ def test_every_option_has_help_and_its_default_is_the_config_default(cls: type) 
             assert f.name not in params
             continue
         shown = params[f.name].default
-        if opt.negate:
+        if f.default is dataclasses.MISSING:
+            assert shown is params[f.name].empty, f.name  # required
+        elif opt.negate:
             assert shown is False and f.default is True, f.name
         elif shown is not None:
             assert shown == f.default, f.name
 
 
-@pytest.mark.parametrize("cls", CONFIGS)
+@pytest.mark.parametrize("cls", COMMANDS)
 def test_defaults_are_within_their_ranges_and_names(cls: type) -> None:
-    check_ranges(cls())
+    required = {f.name for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING}
+    check_ranges(cls(**dict.fromkeys(required, "nano-foam")))
     for f, opt in options(cls):
         if opt.choices and isinstance(f.default, str):
             assert f.default in opt.choices, f.name

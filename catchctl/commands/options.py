@@ -43,7 +43,7 @@ def _cli_type(tp: Any) -> Any:
 
 def _parameter(cls: Any, f: dataclasses.Field[Any], opt: Option) -> inspect.Parameter:
     tp = _cli_type(_field_type(cls, f))
-    default = f.default
+    default = inspect.Parameter.empty if f.default is dataclasses.MISSING else f.default
     if opt.negate:
         tp, default = bool, False
     elif tp is not _field_type(cls, f):

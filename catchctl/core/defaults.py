@@ -10,6 +10,7 @@ __all__ = [
     "BLOCK_S",
     "CONTROL_DT_S",
     "DEFAULT_MATERIAL",
+    "DEFAULT_READING",
     "FILTER_RATE_PER_S",
     "MAX_SPEED_MM_S",
     "SAMPLE_TIMES_S",
@@ -27,6 +28,10 @@ and a station's when its file names none."""
 
 DEFAULT_MATERIAL: str = "nano-foam"
 """The material press and calibrate use when none is named (the paper's sample)."""
+
+DEFAULT_READING: str = "contact-layer"
+"""The reading of the contact force the library, the simulator and the controller use
+(docs/model.md §1; :data:`catchctl.core.names.READINGS`)."""
 
 FILTER_RATE_PER_S: float = 1.0
 """The regressor filter's pole L′ of calibrate, 1/s (docs/calibration.md: the

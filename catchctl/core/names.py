@@ -16,6 +16,7 @@ __all__ = [
     "FORCE_SOURCES",
     "PARAM_NAMES",
     "PROFILES",
+    "READINGS",
     "RUN_KINDS",
 ]
 
@@ -44,3 +45,7 @@ PROFILES: tuple[str, ...] = ("step", "ramp", "sine")
 
 PARAM_NAMES: tuple[str, ...] = ("epsilon", "a1", "a2", "lambda")
 """θ's components, in θ's order: ε (mm²/s), a1 (mm³/(N s)), a2 (mm³/N), λ (1/s)."""
+
+READINGS: tuple[str, ...] = ("traction", "contact-layer")
+"""How the contact force enters the PDE (docs/model.md §1): the superseded face traction,
+or the contact layer."""

@@ -13,7 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from catchctl.core.defaults import DEFAULT_READING as _DEFAULT_READING
 from catchctl.core.names import PARAM_NAMES
+from catchctl.core.names import READINGS as _READINGS
 from catchctl.errors import MaterialError
 from catchctl.model.grid import Grid, disk_grid, rectangle_grid
 
@@ -39,11 +41,11 @@ __all__ = [
     "theta_from_mechanics",
 ]
 
-READINGS = ("traction", "contact-layer")
+READINGS = _READINGS
 """How the contact force enters the PDE (docs/model.md §1): the superseded face traction,
 or the contact layer."""
 
-DEFAULT_READING = "contact-layer"
+DEFAULT_READING = _DEFAULT_READING
 """The reading the library, the simulator and the controller use (docs/model.md §1): the
 contact layer, which relaxes and creeps as a standard linear solid. ``reading="traction"``
 (``--reading traction``) still selects the superseded face-traction reading."""
