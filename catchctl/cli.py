@@ -162,6 +162,34 @@ simulate_cmd = app.command(
 _JSON_SUMMARY = flag("as_json", "--json", "Print the summary as JSON.")
 
 
+def _echo_press(s: dict[str, Any], run_dir: Path) -> None:
+    """A press's summary on stdout: the settings, one row per sample time, where it went."""
+    typer.echo(
+        f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
+        f"gains {s['gains']}, θ̂ from {s['theta_source']}"
+    )
+    typer.echo(
+        f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
+        f" {'FTE_true N':>10} {'CDE_true':>8}"
+    )
+    for row in s["samples"]:
+        if not row["available"]:
+            typer.echo(f"{row['t_s']:>6g}   (not reached)")
+            continue
+        true = ""
+        if "fte_true_n" in row:
+            true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
+        typer.echo(
+            f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
+            f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
+        )
+    typer.echo(
+        "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
+        f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
+    )
+    typer.echo(f"log, report and summary: {run_dir}")
+
+
 def _press(values: dict[str, Any], as_json: bool) -> None:
     """Press with the dual-loop controller; log to MCAP; report FTE and CDE.
 
@@ -191,30 +219,7 @@ def _press(values: dict[str, Any], as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps(s, indent=2, default=float))
     else:
-        typer.echo(
-            f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
-            f"gains {s['gains']}, θ̂ from {s['theta_source']}"
-        )
-        typer.echo(
-            f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
-            f" {'FTE_true N':>10} {'CDE_true':>8}"
-        )
-        for row in s["samples"]:
-            if not row["available"]:
-                typer.echo(f"{row['t_s']:>6g}   (not reached)")
-                continue
-            true = ""
-            if "fte_true_n" in row:
-                true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
-            typer.echo(
-                f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
-                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
-            )
-        typer.echo(
-            "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
-            f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
-        )
-        typer.echo(f"log, report and summary: {result.run_dir}")
+        _echo_press(s, result.run_dir)
     outcome = result.outcome
     if outcome.stop_reason:
         typer.echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)

@@ -99,6 +99,35 @@ def parse_protocol(text: str, source: str | Path, *, out: str | Path | None = No
     material_files = tuple(_input_path(base_dir, f) for f in top["material_files"])
     materials = _materials(check, top["materials"], material_files)
 
+    device, station, replay_from = _station(check, top, base_dir)
+    calibrate, calibrating, press = _steps(check, data, device)
+    conditions = _conditions(check, data, press)
+    analyze = check.table("analyze", data.get("analyze", {}), SCHEMA["analyze"])
+
+    out_dir = Path(out if out is not None else (top["out"] or Path("results") / name)).resolve()
+    runs = _runs(
+        top=top,
+        device=device,
+        materials=materials,
+        calibrating=calibrating,
+        calibrate=calibrate,
+        pressing=press["enabled"],
+        press_calibration=press["calibration"],
+        conditions=conditions,
+        analyze=analyze,
+        files={
+            "material_files": [str(f) for f in material_files],
+            "station": str(station) if station else None,
+            "replay_from": str(replay_from) if replay_from else None,
+        },
+    )
+    return Plan(source, name, top["description"], device, out_dir, tuple(runs), text)
+
+
+def _station(
+    check: Checker, top: dict[str, Any], base_dir: Path
+) -> tuple[str, Path | None, Path | None]:
+    """The device, its station file and the batch it replays, checked together."""
     device = top["device"]
     station = _input_path(base_dir, top["station"]) if top["station"] else None
     if station is not None and not station.is_file():
@@ -116,7 +145,13 @@ def parse_protocol(text: str, source: str | Path, *, out: str | Path | None = No
         raise check.fail(
             "", f"replay_from is only used with device = 'replay' (device = {device!r})"
         )
+    return device, station, replay_from
 
+
+def _steps(
+    check: Checker, data: Mapping[str, Any], device: str
+) -> tuple[dict[str, Any], bool, dict[str, Any]]:
+    """The [calibrate] and [press] tables, whether calibrate runs, checked together."""
     calibrate = check.table(
         "calibrate", data.get("calibrate", {"enabled": False}), SCHEMA["calibrate"]
     )
@@ -142,27 +177,7 @@ def parse_protocol(text: str, source: str | Path, *, out: str | Path | None = No
             "calibration = 'batch' needs a [calibrate] step that runs "
             "(allowed: library, or add [calibrate])",
         )
-    conditions = _conditions(check, data, press)
-    analyze = check.table("analyze", data.get("analyze", {}), SCHEMA["analyze"])
-
-    out_dir = Path(out if out is not None else (top["out"] or Path("results") / name)).resolve()
-    runs = _runs(
-        top=top,
-        device=device,
-        materials=materials,
-        calibrating=calibrating,
-        calibrate=calibrate,
-        pressing=press["enabled"],
-        press_calibration=press["calibration"],
-        conditions=conditions,
-        analyze=analyze,
-        files={
-            "material_files": [str(f) for f in material_files],
-            "station": str(station) if station else None,
-            "replay_from": str(replay_from) if replay_from else None,
-        },
-    )
-    return Plan(source, name, top["description"], device, out_dir, tuple(runs), text)
+    return calibrate, calibrating, press
 
 
 def _default_name(source: Path, check: Checker) -> str:
@@ -284,69 +299,83 @@ def _runs(
     analyze: dict[str, Any],
     files: dict[str, Any],
 ) -> list[RunSpec]:
-    runs: list[RunSpec] = []
-    seed0, trials = top["seed"], top["trials"]
-
-    def add(**kw: Any) -> None:
-        runs.append(RunSpec(order=len(runs) + 1, **kw))
-
+    seed0 = top["seed"]
+    specs: list[dict[str, Any]] = []
     if calibrating:
-        for m in materials:
-            duration = calibrate["duration_s"] * calibrate["runs"]
-            add(
-                kind="calibrate",
-                run_id=f"calibrate-{m}",
-                material=m,
-                condition=None,
-                trial=None,
-                seed=run_seed(seed0, "calibrate", m, None, None),
-                duration_s=duration,
-                expected_wall_s=estimate_wall_s("calibrate", device, duration),
-                needs=(),
-                params={
-                    "device": device,
-                    **{k: _json(v) for k, v in calibrate.items() if k != "enabled"},
-                },
-                files=files,
-            )
-    press_ids: list[str] = []
+        specs += [_calibration_run(seed0, device, m, calibrate) for m in materials]
     for m in materials if pressing else ():
         for cname, s in conditions:
-            for trial in range(1, trials + 1):
-                run_id = f"press-{m}-{cname}-t{trial}"
-                needs = (f"calibrate-{m}",) if press_calibration == "batch" else ()
-                params = {
-                    "device": device,
-                    "calibration": press_calibration,
-                    **{k: _json(s[k]) for k in PRESS_FIELDS},
-                }
-                add(
-                    kind="press",
-                    run_id=run_id,
-                    material=m,
-                    condition=cname,
-                    trial=trial,
-                    seed=run_seed(seed0, "press", m, cname, trial),
-                    duration_s=s["duration_s"],
-                    expected_wall_s=estimate_wall_s("press", device, s["duration_s"]),
-                    needs=needs,
-                    params=params,
-                    files=files,
-                )
-                press_ids.append(run_id)
+            for trial in range(1, top["trials"] + 1):
+                specs.append(_press_run(seed0, device, m, cname, s, trial, press_calibration))
+    press_ids = [r["run_id"] for r in specs if r["kind"] == "press"]
     if analyze["enabled"] and press_ids:
         times = sorted({t for _, s in conditions for t in s["sample_times_s"]})
-        add(
-            kind="analyze",
-            run_id="analysis",
-            material=None,
-            condition=None,
-            trial=None,
-            seed=run_seed(seed0, "analyze", "", None, None),
-            duration_s=0.0,
-            expected_wall_s=estimate_wall_s("analyze", device, 0.0, len(press_ids)),
-            needs=tuple(press_ids),
-            params={"figures": analyze["figures"], "sample_times_s": times, "inputs": press_ids},
-            files=files,
+        specs.append(
+            {
+                "kind": "analyze",
+                "run_id": "analysis",
+                "material": None,
+                "condition": None,
+                "trial": None,
+                "seed": run_seed(seed0, "analyze", "", None, None),
+                "duration_s": 0.0,
+                "expected_wall_s": estimate_wall_s("analyze", device, 0.0, len(press_ids)),
+                "needs": tuple(press_ids),
+                "params": {
+                    "figures": analyze["figures"],
+                    "sample_times_s": times,
+                    "inputs": press_ids,
+                },
+            }
         )
-    return runs
+    return [RunSpec(order=i, files=files, **kw) for i, kw in enumerate(specs, start=1)]
+
+
+def _calibration_run(
+    seed0: int, device: str, material: str, calibrate: dict[str, Any]
+) -> dict[str, Any]:
+    """The calibration of one material, as :class:`RunSpec` fields."""
+    duration = calibrate["duration_s"] * calibrate["runs"]
+    return {
+        "kind": "calibrate",
+        "run_id": f"calibrate-{material}",
+        "material": material,
+        "condition": None,
+        "trial": None,
+        "seed": run_seed(seed0, "calibrate", material, None, None),
+        "duration_s": duration,
+        "expected_wall_s": estimate_wall_s("calibrate", device, duration),
+        "needs": (),
+        "params": {
+            "device": device,
+            **{k: _json(v) for k, v in calibrate.items() if k != "enabled"},
+        },
+    }
+
+
+def _press_run(
+    seed0: int,
+    device: str,
+    material: str,
+    condition: str,
+    settings: dict[str, Any],
+    trial: int,
+    calibration: str,
+) -> dict[str, Any]:
+    """One trial of one condition on one material, as :class:`RunSpec` fields."""
+    return {
+        "kind": "press",
+        "run_id": f"press-{material}-{condition}-t{trial}",
+        "material": material,
+        "condition": condition,
+        "trial": trial,
+        "seed": run_seed(seed0, "press", material, condition, trial),
+        "duration_s": settings["duration_s"],
+        "expected_wall_s": estimate_wall_s("press", device, settings["duration_s"]),
+        "needs": (f"calibrate-{material}",) if calibration == "batch" else (),
+        "params": {
+            "device": device,
+            "calibration": calibration,
+            **{k: _json(settings[k]) for k in PRESS_FIELDS},
+        },
+    }

@@ -268,27 +268,32 @@ def execute_run(spec: dict[str, Any]) -> dict[str, Any]:
     result["wall_s"] = time.perf_counter() - t0
     result["started"], result["finished"] = started, time.time()
     if result["status"] == "done":
-        marker = {
-            "status": "done",
-            "spec_hash": spec["spec_hash"],
-            "run_id": spec["run_id"],
-            "kind": spec["kind"],
-            "material": spec["material"],
-            "condition": spec["condition"],
-            "trial": spec["trial"],
-            "seed": spec["seed"],
-            "params": spec["params"],
-            "batch": spec.get("batch"),
-            "stop_reason": result.get("stop_reason"),
-            "outputs": result.get("outputs", []),
-            "logs": result.get("logs", []),
-            "inputs": result.get("inputs", []),
-            "wall_s": result["wall_s"],
-            "host": result["host"],
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        }
-        try:
-            atomic_write_text(run_dir / MARKER, json.dumps(marker, indent=2, default=str) + "\n")
-        except OSError as exc:
-            result["status"], result["reason"] = "failed", f"cannot write {MARKER}: {exc}"
+        _write_marker(spec, result, run_dir)
     return result
+
+
+def _write_marker(spec: dict[str, Any], result: dict[str, Any], run_dir: Path) -> None:
+    """Write the run's ``batch.json`` (what makes it complete), or mark the run failed."""
+    marker = {
+        "status": "done",
+        "spec_hash": spec["spec_hash"],
+        "run_id": spec["run_id"],
+        "kind": spec["kind"],
+        "material": spec["material"],
+        "condition": spec["condition"],
+        "trial": spec["trial"],
+        "seed": spec["seed"],
+        "params": spec["params"],
+        "batch": spec.get("batch"),
+        "stop_reason": result.get("stop_reason"),
+        "outputs": result.get("outputs", []),
+        "logs": result.get("logs", []),
+        "inputs": result.get("inputs", []),
+        "wall_s": result["wall_s"],
+        "host": result["host"],
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    try:
+        atomic_write_text(run_dir / MARKER, json.dumps(marker, indent=2, default=str) + "\n")
+    except OSError as exc:
+        result["status"], result["reason"] = "failed", f"cannot write {MARKER}: {exc}"

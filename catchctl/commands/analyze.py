@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -91,6 +91,11 @@ def analyze_cmd(
     if as_json:
         typer.echo((out_dir / "analysis.json").read_text(encoding="utf-8"), nl=False)
         return
+    _echo_study(study, out_dir, files)
+
+
+def _echo_study(study: Any, out_dir: Path, files: list[Path]) -> None:
+    """The analysis on stdout: counts, Table II, the ANOVAs, what was written."""
     assert study.table is not None
     typer.echo(
         f"analyze: {len(study.runs)} completed press run(s) in {len(study.groups)} group(s); "

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -78,41 +78,47 @@ def batch_cmd(
     code is then 1. Ctrl-C stops cleanly (exit 130): continue with --resume.
     """
     from catchctl.batch.protocol import load_protocol
-    from catchctl.batch.runner import MAX_JOBS, default_jobs, run_batch
-    from catchctl.batch.state import check_run
+    from catchctl.batch.runner import MAX_JOBS, run_batch
     from catchctl.runtime.checks import check_int
 
     if jobs is not None:
         check_int("--jobs", jobs, 1, MAX_JOBS)
     plan = load_protocol(protocol, out=out)
     if dry_run:
-        from catchctl.batch.estimate import measure_plan, with_measured_estimates
-
-        m = measure_plan(plan, echo=lambda line: typer.echo(line, err=True))
-        workers = jobs or default_jobs()
-        if m.per_s:
-            one = with_measured_estimates(plan, m, 1)
-            plan = with_measured_estimates(plan, m, workers)
-            basis = (
-                f"measured on this machine just now (CPU time of short runs of each kind and "
-                f"material, {m.probing_s:.0f} s; other load {m.other_load:.1f} on "
-                f"{m.cores} core{'s' if m.cores > 1 else ''})"
-            )
-            typer.echo(
-                plan.listing(
-                    workers,
-                    startup_s=m.startup_wall_s(workers),
-                    basis=basis,
-                    single_wall_s=one.expected_wall_s(1, m.startup_wall_s(1)),
-                )
-            )
-        else:
-            typer.echo(plan.listing(workers))
-        complete = sum(check_run(r, plan.run_dir(r)).state == "complete" for r in plan.runs)
-        if complete:
-            typer.echo(f"{complete} of these runs are complete in {plan.out}: --resume skips them")
+        _dry_run(plan, jobs)
         return
     result = run_batch(plan, jobs=jobs, scheduler=scheduler, resume=resume, argv=list(sys.argv))
     typer.echo(result.render())
     if result.exit_code:
         raise typer.Exit(result.exit_code)
+
+
+def _dry_run(plan: Any, jobs: int | None) -> None:
+    """``--dry-run``: the plan's listing with wall times measured on the spot."""
+    from catchctl.batch.estimate import measure_plan, with_measured_estimates
+    from catchctl.batch.runner import default_jobs
+    from catchctl.batch.state import check_run
+
+    m = measure_plan(plan, echo=lambda line: typer.echo(line, err=True))
+    workers = jobs or default_jobs()
+    if m.per_s:
+        one = with_measured_estimates(plan, m, 1)
+        plan = with_measured_estimates(plan, m, workers)
+        basis = (
+            f"measured on this machine just now (CPU time of short runs of each kind and "
+            f"material, {m.probing_s:.0f} s; other load {m.other_load:.1f} on "
+            f"{m.cores} core{'s' if m.cores > 1 else ''})"
+        )
+        typer.echo(
+            plan.listing(
+                workers,
+                startup_s=m.startup_wall_s(workers),
+                basis=basis,
+                single_wall_s=one.expected_wall_s(1, m.startup_wall_s(1)),
+            )
+        )
+    else:
+        typer.echo(plan.listing(workers))
+    complete = sum(check_run(r, plan.run_dir(r)).state == "complete" for r in plan.runs)
+    if complete:
+        typer.echo(f"{complete} of these runs are complete in {plan.out}: --resume skips them")
