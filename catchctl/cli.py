@@ -127,10 +127,10 @@ def _simulate(values: dict[str, Any], as_json: bool) -> None:
     With --indent-mm the fingertip ramps to the depth and holds it: the force relaxes.
     With --force-n the force ramps and holds: the indentation creeps.
     """
+    cfg = config_from_cli(SimulateConfig, values, progress=not as_json)
+    check_simulate_config(cfg)  # before the numerics are imported (~0.9 s)
     from catchctl.runtime.simulate import simulate
 
-    cfg = config_from_cli(SimulateConfig, values, progress=not as_json)
-    check_simulate_config(cfg)
     result = simulate(**cfg.simulate_kwargs())
     every = cfg.every_s
     table = result.table(every)

@@ -101,3 +101,22 @@ def test_a_refused_press_option_imports_no_numerics(argv, tmp_path):
     assert out["code"] == 2
     assert out["loaded"] == []
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["calibrate", "--runs", "500"],
+        ["calibrate", "--frame-rate", "5000"],
+        ["calibrate", "--channel", "both"],
+        ["simulate", "--material", "foam", "--indent-mm", "1", "--duration", "-1"],
+        ["simulate", "--material", "foam", "--force-n", "1", "--every", "0"],
+    ],
+    ids=" ".join,
+)
+def test_a_refused_calibrate_or_simulate_option_imports_no_numerics(argv, tmp_path):
+    """Their configs' checks (runtime/calibrate_config.py, simulate_config.py) come first."""
+    out = _probe(argv, tmp_path)
+    assert out["code"] == 2
+    assert out["loaded"] == []
+    assert list(tmp_path.iterdir()) == []

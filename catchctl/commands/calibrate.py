@@ -17,7 +17,7 @@ from catchctl.commands.common import user_errors
 from catchctl.commands.options import config_command, config_from_cli, flag
 from catchctl.core.defaults import DEFAULT_MATERIAL
 from catchctl.errors import CalibrationError
-from catchctl.runtime.calibrate_config import CalibrateConfig
+from catchctl.runtime.calibrate_config import CalibrateConfig, check_calibrate_config
 
 __all__ = ["EXAMPLES", "calibrate_cmd"]
 
@@ -38,12 +38,15 @@ def _calibrate(values: dict[str, Any], as_json: bool) -> None:
     with code 4. Ctrl-C, SIGTERM and SIGHUP retract and close the log of the run in
     progress and write no calibration file (exit 130, 143, 129).
     """
-    from catchctl.runtime.calibrate import calibrate
-    from catchctl.runtime.signals import terminate_like_interrupt
-
     if values["material"] is None and not as_json:
         typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
     cfg = config_from_cli(CalibrateConfig, values, progress=True, command_line=tuple(sys.argv))
+    # bad options are answered before the numerics are imported (~1 s); calibrate()
+    # repeats the checks (it is also called from Python), which costs microseconds
+    check_calibrate_config(cfg)
+    from catchctl.runtime.calibrate import calibrate
+    from catchctl.runtime.signals import terminate_like_interrupt
+
     with terminate_like_interrupt():
         result = calibrate(cfg)
     if as_json:
