@@ -148,16 +148,33 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
     t_start = time.perf_counter()
     busy_start = _busy_jiffies()
     cores = default_jobs()
-    fixed: dict[str, float] = {}
-    per_s: dict[tuple[str, str], float] = {}
-    startup = 0.0
     if not firsts:
-        return Measurement(fixed, per_s, startup, _load_average_other(cores), cores, 0.0)
+        return Measurement({}, {}, 0.0, _load_average_other(cores), cores, 0.0)
     if echo is not None:
         echo(
             f"measuring: {len(firsts)} short run(s) of this plan, one per kind and material, "
             "to estimate its wall time on this machine"
         )
+    fixed, per_s, startup, cpu_total = _probe(firsts)
+    # the other load is read off the probes' own window: their CPU over their wall time,
+    # and what the machine's CPU counters say the rest of it did meanwhile
+    other = _other_load(
+        cpu_total, time.perf_counter() - t_start, cores, _busy_cores(busy_start, cores)
+    )
+    # a worker is a fresh interpreter: it pays every import the probes, run in this
+    # already warm process, did not (the first probe only sees what was still missing)
+    startup = max(startup, _fresh_worker_cpu_s(firsts))
+    return Measurement(fixed, per_s, startup, other, cores, time.perf_counter() - t_start)
+
+
+def _probe(
+    firsts: dict[tuple[str, str], RunSpec],
+) -> tuple[dict[str, float], dict[tuple[str, str], float], float, float]:
+    """Run the probes: fixed CPU s per kind, CPU s per station s per kind and material,
+    the imports the first probe paid, and the probes' CPU s in all."""
+    fixed: dict[str, float] = {}
+    per_s: dict[tuple[str, str], float] = {}
+    startup = 0.0
     cpu_total = 0.0
     with tempfile.TemporaryDirectory(prefix="catchctl-estimate-") as tmp:
         out = Path(tmp)
@@ -186,15 +203,7 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
                 else:
                     t_long = timed(r, long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
-    # the other load is read off the probes' own window: their CPU over their wall time,
-    # and what the machine's CPU counters say the rest of it did meanwhile
-    other = _other_load(
-        cpu_total, time.perf_counter() - t_start, cores, _busy_cores(busy_start, cores)
-    )
-    # a worker is a fresh interpreter: it pays every import the probes, run in this
-    # already warm process, did not (the first probe only sees what was still missing)
-    startup = max(startup, _fresh_worker_cpu_s(firsts))
-    return Measurement(fixed, per_s, startup, other, cores, time.perf_counter() - t_start)
+    return fixed, per_s, startup, cpu_total
 
 
 _WORKER_IMPORTS = {

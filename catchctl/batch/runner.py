@@ -498,65 +498,85 @@ def run_batch(
         another batch is running in the folder; a hardware protocol with several jobs.
     """
     t0 = time.perf_counter()
-    if echo is None:
-
-        def echo(line: str) -> None:
-            print(line, file=sys.stderr, flush=True)
-
-    if plan.device == "hardware" and (scheduler or (jobs or 1) > 1):
-        raise InputError("a hardware protocol runs one run at a time: use --jobs 1, no --scheduler")
-    if jobs is not None:
-        check_int("--jobs", jobs, 1, MAX_JOBS)
-    if plan.device == "hardware":
-        jobs = 1
+    jobs = _checked_jobs(plan, jobs, scheduler)
     check_output_dir(plan.out)
     with batch_lock(plan.out):
-        status, _ = _classify(plan, resume)
-        state = BatchState(plan, BatchState.read(plan.out) if resume else None)
-        for run_id, s in status.items():
-            if s == "skipped":
-                state.run(run_id)["status"] = "skipped"
+        status, state = _state(plan, resume)
         todo = [r for r in plan.runs if status[r.run_id] == "pending"]
-        backend: Any = None
-        if todo:
-            backend = (
-                _Dask(scheduler)
-                if scheduler
-                else _Local(min(jobs or default_jobs(), max(1, len(todo))))
-            )
+        backend = _backend(todo, jobs, scheduler)
         _copy_protocol(plan)
         name = backend.name if backend else "nothing to run"
         state.begin(list(argv or sys.argv), name)
-        live = sys.stderr.isatty() if progress is None else progress
-        bar = _Progress(len(todo), live and bool(todo), echo)
-        skipped = len(plan.runs) - len(todo)
-        if skipped:
-            bar.note(f"{skipped} run(s) complete already: skipped")
+        bar = _progress(plan, todo, progress, echo)
         result = BatchOutcome(plan, status, {}, 0.0, False, name)
         with _Signals() as signals:
             try:
                 if todo:
-                    _loop(
-                        plan,
-                        backend,
-                        todo,
-                        status,
-                        state,
-                        bar,
-                        result,
-                        signals,
-                        local_jobs=None if scheduler else backend.slots,
-                    )
+                    local_jobs = None if scheduler else backend.slots
+                    _loop(plan, backend, todo, status, state, bar, result, signals, local_jobs)
             finally:
                 bar.close()
                 if backend is not None:
                     backend.close()
-            analysis = next((r for r in plan.runs if r.kind == "analyze"), None)
-            if analysis is not None and status[analysis.run_id] in ("done", "skipped"):
-                result.analysis_dir = plan.run_dir(analysis)
+            result.analysis_dir = _analysis_dir(plan, status)
             result.wall_s = time.perf_counter() - t0
             state.finish(result.summary())
     return result
+
+
+def _state(plan: Plan, resume: bool) -> tuple[dict[str, str], BatchState]:
+    """Every run's status now (complete ones skipped) and the batch's state file."""
+    status, _ = _classify(plan, resume)
+    state = BatchState(plan, BatchState.read(plan.out) if resume else None)
+    for run_id, s in status.items():
+        if s == "skipped":
+            state.run(run_id)["status"] = "skipped"
+    return status, state
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _progress(
+    plan: Plan,
+    todo: list[RunSpec],
+    progress: bool | None,
+    echo: Callable[[str], None] | None,
+) -> _Progress:
+    """The progress display (live on a terminal), told what is complete already."""
+    live = sys.stderr.isatty() if progress is None else progress
+    bar = _Progress(len(todo), live and bool(todo), echo or _to_stderr)
+    skipped = len(plan.runs) - len(todo)
+    if skipped:
+        bar.note(f"{skipped} run(s) complete already: skipped")
+    return bar
+
+
+def _checked_jobs(plan: Plan, jobs: int | None, scheduler: str | None) -> int | None:
+    """``--jobs`` checked against its range and the device (hardware: one at a time)."""
+    if plan.device == "hardware" and (scheduler or (jobs or 1) > 1):
+        raise InputError("a hardware protocol runs one run at a time: use --jobs 1, no --scheduler")
+    if jobs is not None:
+        check_int("--jobs", jobs, 1, MAX_JOBS)
+    return 1 if plan.device == "hardware" else jobs
+
+
+def _backend(todo: list[RunSpec], jobs: int | None, scheduler: str | None) -> Any:
+    """Where the runs go: a Dask scheduler, local processes, or nowhere (nothing to do)."""
+    if not todo:
+        return None
+    if scheduler:
+        return _Dask(scheduler)
+    return _Local(min(jobs or default_jobs(), max(1, len(todo))))
+
+
+def _analysis_dir(plan: Plan, status: dict[str, str]) -> Path | None:
+    """The analysis folder, when the analysis is complete."""
+    analysis = next((r for r in plan.runs if r.kind == "analyze"), None)
+    if analysis is not None and status[analysis.run_id] in ("done", "skipped"):
+        return plan.run_dir(analysis)
+    return None
 
 
 def _copy_protocol(plan: Plan) -> None:
@@ -584,6 +604,133 @@ def _spec_for(
     return with_config(spec)
 
 
+class _Loop:
+    """The scheduling loop of a batch: start what is ready, record what finishes."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        backend: Any,
+        todo: list[RunSpec],
+        status: dict[str, str],
+        state: BatchState,
+        bar: _Progress,
+        result: BatchOutcome,
+        local_jobs: int | None,
+    ) -> None:
+        self.plan, self.backend, self.status, self.state = plan, backend, status, state
+        self.bar, self.result, self.local_jobs = bar, result, local_jobs
+        self.waiting = list(todo)
+        self.inflight: dict[Any, RunSpec] = {}
+
+    def finish(self, r: RunSpec, res: dict[str, Any]) -> None:
+        s = res["status"]
+        self.status[r.run_id] = s
+        self.result.results[r.run_id] = res
+        self.state.set(
+            r.run_id,
+            status=s,
+            reason=res.get("reason"),
+            stop_reason=res.get("stop_reason"),
+            wall_s=res.get("wall_s"),
+            host=res.get("host"),
+        )
+        self.bar.end(r.run_id, s, _detail(res))
+
+    def block(self, r: RunSpec, why: str) -> None:
+        self.waiting.remove(r)
+        self.status[r.run_id] = "blocked"
+        self.state.set(r.run_id, status="blocked", reason=why)
+        self.result.results[r.run_id] = {"status": "blocked", "reason": why}
+        self.bar.end(r.run_id, "blocked", why)
+
+    def _ready(self, r: RunSpec) -> bool:
+        """Can ``r`` start now? Blocks it (and says no) when it never can."""
+        status = self.status
+        needs = [status[n] for n in r.needs]
+        if r.kind == "analyze":
+            if any(s not in TERMINAL for s in needs):
+                return False
+            if not any(s in ("done", "skipped") for s in needs):
+                self.block(r, "no press completed")
+                return False
+            return True
+        bad = [n for n in r.needs if status[n] in ("failed", "blocked", "interrupted")]
+        if bad:
+            self.block(r, f"needs {bad[0]}, which {status[bad[0]]}")
+            return False
+        return all(s in ("done", "skipped") for s in needs)
+
+    def submit_ready(self) -> None:
+        for r in list(self.waiting):
+            if len(self.inflight) >= self.backend.slots:
+                return
+            if not self._ready(r):
+                continue
+            self.waiting.remove(r)
+            run_dir = self.plan.run_dir(r)
+            if run_dir.exists():
+                aside = move_aside(run_dir)
+                self.result.moved_aside.append(aside)
+                self.state.run(r.run_id)["moved_aside"].append(aside.name)
+            rec = self.state.run(r.run_id)
+            self.state.set(r.run_id, status="running", attempts=rec["attempts"] + 1)
+            self.bar.start(r)
+            spec = _spec_for(self.plan, r, self.status, self.local_jobs)
+            self.inflight[self.backend.submit(spec)] = r
+
+    def collect(self, done: set[Any]) -> None:
+        for fut in done:
+            r = self.inflight.pop(fut, None)
+            if r is None:  # already recorded with its broken pool
+                continue
+            try:
+                res = self.backend.result(fut)
+            except Exception as exc:  # the worker died (killed, out of memory, ...)
+                reason = f"the worker running it died ({type(exc).__name__}: {exc})"
+                if self.backend.broken(exc):
+                    # every run of the broken pool is lost: record them, go on with a new one
+                    for other in list(self.inflight):
+                        o = self.inflight.pop(other)
+                        self.finish(o, {"run_id": o.run_id, "status": "failed", "reason": reason})
+                res = {"run_id": r.run_id, "status": "failed", "reason": reason}
+            self.finish(r, res)
+
+    def run(self) -> None:
+        while self.waiting or self.inflight:
+            self.submit_ready()
+            if not self.inflight:
+                # nothing can start: what is left waits for runs that will never be done
+                for r in list(self.waiting):
+                    self.block(r, "what it needs did not complete")
+                break
+            self.collect(self.backend.wait(self.inflight, _TICK_S))
+            self.bar.tick()
+
+    def interrupt(self, signals: _Signals) -> None:
+        """Ctrl-C: start nothing more, give the running runs time to stop, then kill."""
+        signals.soften()
+        self.result.interrupted = True
+        if self.inflight:
+            self.bar.note(
+                "interrupted: no new runs; waiting for the running ones to stop "
+                "(Ctrl-C again to kill them)"
+            )
+        self.backend.interrupt()
+        deadline = time.monotonic() + GRACE_S
+        while self.inflight and time.monotonic() < deadline and not signals.again:
+            self.collect(self.backend.wait(self.inflight, _TICK_S))
+        if self.inflight:
+            self.backend.kill(self.inflight)
+            for fut, r in list(self.inflight.items()):
+                self.inflight.pop(fut)
+                killed = {"status": "interrupted", "reason": "killed while running (Ctrl-C)"}
+                self.finish(r, {"run_id": r.run_id, **killed})
+        for r in self.waiting:
+            self.state.set(r.run_id, status="pending", reason="not started (Ctrl-C)")
+        self.waiting.clear()
+
+
 def _loop(
     plan: Plan,
     backend: Any,
@@ -595,112 +742,8 @@ def _loop(
     signals: _Signals,
     local_jobs: int | None,
 ) -> None:
-    waiting = list(todo)
-    inflight: dict[Any, RunSpec] = {}
-
-    def finish(r: RunSpec, res: dict[str, Any]) -> None:
-        s = res["status"]
-        status[r.run_id] = s
-        result.results[r.run_id] = res
-        state.set(
-            r.run_id,
-            status=s,
-            reason=res.get("reason"),
-            stop_reason=res.get("stop_reason"),
-            wall_s=res.get("wall_s"),
-            host=res.get("host"),
-        )
-        bar.end(r.run_id, s, _detail(res))
-
-    def block(r: RunSpec, why: str) -> None:
-        status[r.run_id] = "blocked"
-        state.set(r.run_id, status="blocked", reason=why)
-        result.results[r.run_id] = {"status": "blocked", "reason": why}
-        bar.end(r.run_id, "blocked", why)
-
-    def submit_ready() -> None:
-        for r in list(waiting):
-            if len(inflight) >= backend.slots:
-                return
-            needs = [status[n] for n in r.needs]
-            if r.kind == "analyze":
-                if any(s not in TERMINAL for s in needs):
-                    continue
-                if not any(s in ("done", "skipped") for s in needs):
-                    waiting.remove(r)
-                    block(r, "no press completed")
-                    continue
-            else:
-                bad = [n for n in r.needs if status[n] in ("failed", "blocked", "interrupted")]
-                if bad:
-                    waiting.remove(r)
-                    block(r, f"needs {bad[0]}, which {status[bad[0]]}")
-                    continue
-                if any(s not in ("done", "skipped") for s in needs):
-                    continue
-            waiting.remove(r)
-            run_dir = plan.run_dir(r)
-            if run_dir.exists():
-                aside = move_aside(run_dir)
-                result.moved_aside.append(aside)
-                state.run(r.run_id)["moved_aside"].append(aside.name)
-            rec = state.run(r.run_id)
-            state.set(r.run_id, status="running", attempts=rec["attempts"] + 1)
-            bar.start(r)
-            inflight[backend.submit(_spec_for(plan, r, status, local_jobs))] = r
-
-    def collect(done: set[Any]) -> None:
-        for fut in done:
-            r = inflight.pop(fut, None)
-            if r is None:  # already recorded with its broken pool
-                continue
-            try:
-                res = backend.result(fut)
-            except Exception as exc:  # the worker died (killed, out of memory, ...)
-                reason = f"the worker running it died ({type(exc).__name__}: {exc})"
-                if backend.broken(exc):
-                    # every run of the broken pool is lost: record them, go on with a new one
-                    for other in list(inflight):
-                        o = inflight.pop(other)
-                        finish(o, {"run_id": o.run_id, "status": "failed", "reason": reason})
-                res = {"run_id": r.run_id, "status": "failed", "reason": reason}
-            finish(r, res)
-
+    loop = _Loop(plan, backend, todo, status, state, bar, result, local_jobs)
     try:
-        while waiting or inflight:
-            submit_ready()
-            if not inflight:
-                # nothing can start: what is left waits for runs that will never be done
-                for r in list(waiting):
-                    waiting.remove(r)
-                    block(r, "what it needs did not complete")
-                break
-            collect(backend.wait(inflight, _TICK_S))
-            bar.tick()
+        loop.run()
     except KeyboardInterrupt:
-        signals.soften()
-        result.interrupted = True
-        if inflight:
-            bar.note(
-                "interrupted: no new runs; waiting for the running ones to stop "
-                "(Ctrl-C again to kill them)"
-            )
-        backend.interrupt()
-        deadline = time.monotonic() + GRACE_S
-        while inflight and time.monotonic() < deadline and not signals.again:
-            collect(backend.wait(inflight, _TICK_S))
-        if inflight:
-            backend.kill(inflight)
-            for fut, r in list(inflight.items()):
-                inflight.pop(fut)
-                finish(
-                    r,
-                    {
-                        "run_id": r.run_id,
-                        "status": "interrupted",
-                        "reason": "killed while running (Ctrl-C)",
-                    },
-                )
-        for r in waiting:
-            state.set(r.run_id, status="pending", reason="not started (Ctrl-C)")
-        waiting.clear()
+        loop.interrupt(signals)
