@@ -19,11 +19,13 @@ import typer
 from typer.testing import CliRunner
 
 from catchctl.batch import schema, tasks
+from catchctl.batch.config import BatchConfig
 from catchctl.batch.schema import Checker, ProtocolError, protocol_fields
 from catchctl.commands.options import cli_parameters, config_command, config_from_cli, flag
 from catchctl.core import defaults, names
 from catchctl.core.options import Key, from_data, option, options, protocol_keys, to_data
 from catchctl.errors import InputError
+from catchctl.runtime.analyze_config import AnalyzeConfig
 from catchctl.runtime.calibrate_config import CalibrateConfig, check_calibrate_config
 from catchctl.runtime.config_checks import check_ranges
 from catchctl.runtime.press_config import PressConfig
@@ -31,7 +33,7 @@ from catchctl.runtime.simulate_config import SimulateConfig
 
 CONFIGS = (PressConfig, CalibrateConfig)
 """The configs a batch worker receives."""
-COMMANDS = (*CONFIGS, SimulateConfig)
+COMMANDS = (*CONFIGS, SimulateConfig, AnalyzeConfig, BatchConfig)
 """The configs that define a command's options."""
 
 
@@ -136,7 +138,7 @@ def test_every_option_has_help_and_its_default_is_the_config_default(cls: type) 
 @pytest.mark.parametrize("cls", COMMANDS)
 def test_defaults_are_within_their_ranges_and_names(cls: type) -> None:
     required = {f.name for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING}
-    check_ranges(cls(**dict.fromkeys(required, "nano-foam")))
+    check_ranges(cls(**dict.fromkeys(required, "nano-foam")))  # any text will do
     for f, opt in options(cls):
         if opt.choices and isinstance(f.default, str):
             assert f.default in opt.choices, f.name
@@ -156,6 +158,7 @@ def test_calibrate_refuses_out_of_range_options_in_one_line() -> None:
 def test_the_protocol_keys_are_the_configs_fields() -> None:
     assert set(schema.PRESS_FIELDS) == set(protocol_keys(PressConfig))
     assert set(schema.SCHEMA["calibrate"]) - {"enabled"} == set(protocol_keys(CalibrateConfig))
+    assert set(schema.SCHEMA["analyze"]) - {"enabled"} == set(protocol_keys(AnalyzeConfig))
     for table in ("press", "conditions"):
         assert set(schema.PRESS_FIELDS) <= set(schema.SCHEMA[table])
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from catchctl.batch.config import MAX_JOBS
 from catchctl.batch.plan import Plan, RunSpec
 from catchctl.batch.state import (
     MARKER,
@@ -55,8 +56,6 @@ __all__ = ["BatchOutcome", "default_jobs", "run_batch"]
 
 TERMINAL = ("done", "skipped", "failed", "blocked", "interrupted")
 COUNTED = (*TERMINAL, "pending")
-MAX_JOBS = 256
-"""Most local worker processes."""
 GRACE_S = 30.0
 """After Ctrl-C, how long running runs get to stop before their workers are killed."""
 _TICK_S = 0.5

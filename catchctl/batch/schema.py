@@ -21,6 +21,7 @@ from catchctl.core.names import CHANNELS, DEVICES, EXCITATION_KINDS, FORCE_SOURC
 from catchctl.core.names import RUN_KINDS as KINDS
 from catchctl.core.options import SAME, Option, options
 from catchctl.errors import InputError
+from catchctl.runtime.analyze_config import AnalyzeConfig
 from catchctl.runtime.calibrate_config import CalibrateConfig
 from catchctl.runtime.press_config import PressConfig, template_ok
 
@@ -275,7 +276,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
             "true or false",
             doc="Analyze the presses at the end (Table II, ANOVA, figures).",
         ),
-        "figures": Field("bool", True, "true or false", doc="Write the PNG figures."),
+        **protocol_fields(AnalyzeConfig),
     },
 }
 """Every table of a protocol (``""`` is the top level) and its keys."""

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
 from catchctl.commands.common import user_errors
-from catchctl.core.defaults import SAMPLE_TIMES_S
+from catchctl.commands.options import config_command, config_from_cli
+from catchctl.runtime.analyze_config import AnalyzeConfig, check_analyze_config
 
 __all__ = ["EXAMPLES", "analyze_cmd"]
 
@@ -23,38 +24,7 @@ EXAMPLES = (
 )
 
 
-@user_errors
-def analyze_cmd(
-    paths: Annotated[
-        list[Path],
-        typer.Argument(
-            help="Results folders (searched recursively for *.mcap) or run logs.",
-            show_default=False,
-        ),
-    ],
-    at: Annotated[
-        str, typer.Option("--at", help="Sample times, s, comma-separated.", metavar="T1,T2,...")
-    ] = ",".join(f"{t:g}" for t in SAMPLE_TIMES_S),
-    out: Annotated[
-        Path | None,
-        typer.Option(help="Output folder.", show_default="PATH/analysis/", metavar="DIR"),
-    ] = None,
-    as_json: Annotated[
-        bool,
-        typer.Option("--json", help="Also write table2.json and analysis.json; print the JSON."),
-    ] = False,
-    no_figures: Annotated[
-        bool, typer.Option("--no-figures", help="Do not draw the PNG figures.")
-    ] = False,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            help="Processes reading logs, 1 to 64 (1: no extra process).",
-            show_default="min(4, CPUs)",
-            metavar="N",
-        ),
-    ] = None,
-) -> None:
+def _analyze(values: dict[str, Any]) -> None:
     """Turn recorded press runs into FTE and CDE, Table II, RM-ANOVA and figures.
 
     Files that are not press logs are skipped, one stderr line each: skipped: PATH: REASON.
@@ -63,14 +33,14 @@ def analyze_cmd(
 
     Writes table2.csv/.md, metrics.csv, anova.csv, posthoc.csv, report.md and PNGs to --out.
     """
+    cfg = config_from_cli(AnalyzeConfig, values)
+    paths, out = list(cfg.paths), cfg.out
     from catchctl.analysis.study import default_out, parse_times, run_study
-    from catchctl.runtime.checks import check_int
     from catchctl.runtime.outputs import check_output_dir
     from catchctl.runtime.run_loop import stamp
 
-    times = parse_times(at)
-    if workers is not None:
-        check_int("--workers", workers, 1, 64)
+    times = parse_times(cfg.at)
+    check_analyze_config(cfg)
     if all(p.exists() for p in paths):  # a missing PATH is reported by run_study
         check_output_dir(out if out is not None else default_out(paths))
     lines = not sys.stderr.isatty()
@@ -80,18 +50,21 @@ def analyze_cmd(
         paths,
         times,
         out,
-        figures=not no_figures,
-        as_json=as_json,
-        workers=workers,
+        figures=cfg.figures,
+        as_json=cfg.as_json,
+        workers=cfg.workers,
         progress=sys.stderr.isatty(),
         echo=lambda line: typer.echo(line, err=True),
     )
     if lines:
         typer.echo(f"{stamp()} analyze: wrote {len(files)} files to {out_dir}", err=True)
-    if as_json:
+    if cfg.as_json:
         typer.echo((out_dir / "analysis.json").read_text(encoding="utf-8"), nl=False)
         return
     _echo_study(study, out_dir, files)
+
+
+analyze_cmd = user_errors(config_command(AnalyzeConfig, _analyze))
 
 
 def _echo_study(study: Any, out_dir: Path, files: list[Path]) -> None:

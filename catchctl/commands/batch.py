@@ -8,12 +8,14 @@ and :func:`catchctl.batch.runner.run_batch`; this module parses options and prin
 from __future__ import annotations
 
 import sys
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
+from catchctl.batch.config import BatchConfig
 from catchctl.commands.common import user_errors
+from catchctl.commands.options import config_command, config_from_cli
+from catchctl.runtime.config_checks import check_ranges
 
 __all__ = ["EXAMPLES", "batch_cmd"]
 
@@ -24,73 +26,31 @@ EXAMPLES = (
 )
 
 
-@user_errors
-def batch_cmd(
-    protocol: Annotated[
-        Path,
-        typer.Argument(
-            help="Protocol file (TOML), e.g. protocols/table2.toml.",
-            show_default=False,
-            metavar="PROTOCOL",
-        ),
-    ],
-    dry_run: Annotated[
-        bool,
-        typer.Option(
-            "--dry-run",
-            help="Validate and list every run (seed, duration, folder) with a wall-time "
-            "estimate measured on this machine; run nothing.",
-        ),
-    ] = False,
-    jobs: Annotated[
-        int | None,
-        typer.Option(
-            "--jobs",
-            "-j",
-            help="Local worker processes, 1 to 256.",
-            show_default="the CPUs",
-            metavar="N",
-        ),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (extra 'dask').",
-            metavar="ADDRESS",
-        ),
-    ] = None,
-    resume: Annotated[
-        bool,
-        typer.Option(
-            "--resume",
-            help="Continue a batch: skip complete runs, redo incomplete ones (moved aside first).",
-        ),
-    ] = False,
-    out: Annotated[
-        Path | None,
-        typer.Option(help="Output folder.", show_default="the protocol's out", metavar="DIR"),
-    ] = None,
-) -> None:
+def _batch(values: dict[str, Any]) -> None:
     """Run a protocol: calibrations, presses over materials, trials and conditions, analysis.
 
     Progress goes to stderr; at the end a summary (done, failed, skipped, wall time, where
     the tables and figures are). A failed run is recorded and the batch goes on; the exit
     code is then 1. Ctrl-C stops cleanly (exit 130): continue with --resume.
     """
+    cfg = config_from_cli(BatchConfig, values)
+    check_ranges(cfg)
     from catchctl.batch.protocol import load_protocol
-    from catchctl.batch.runner import MAX_JOBS, run_batch
-    from catchctl.runtime.checks import check_int
+    from catchctl.batch.runner import run_batch
 
-    if jobs is not None:
-        check_int("--jobs", jobs, 1, MAX_JOBS)
-    plan = load_protocol(protocol, out=out)
-    if dry_run:
-        _dry_run(plan, jobs)
+    plan = load_protocol(cfg.protocol, out=cfg.out)
+    if cfg.dry_run:
+        _dry_run(plan, cfg.jobs)
         return
-    result = run_batch(plan, jobs=jobs, scheduler=scheduler, resume=resume, argv=list(sys.argv))
+    result = run_batch(
+        plan, jobs=cfg.jobs, scheduler=cfg.scheduler, resume=cfg.resume, argv=list(sys.argv)
+    )
     typer.echo(result.render())
     if result.exit_code:
         raise typer.Exit(result.exit_code)
+
+
+batch_cmd = user_errors(config_command(BatchConfig, _batch))
 
 
 def _dry_run(plan: Any, jobs: int | None) -> None:

@@ -34,19 +34,22 @@ def _field_type(cls: Any, f: dataclasses.Field[Any]) -> Any:
     return eval(f.type, namespace)
 
 
-def _cli_type(tp: Any) -> Any:
-    """A sequence field (``tuple[Path, ...]``) is a repeatable option (``list[Path] | None``)."""
+def _cli_type(tp: Any, required: bool) -> Any:
+    """A sequence field (``tuple[Path, ...]``) is a repeatable option (``list[Path] | None``)
+    or, required, a variadic argument (``list[Path]``)."""
     if get_origin(tp) is tuple:
-        return list[get_args(tp)[0]] | None  # type: ignore[misc]
+        listed = list[get_args(tp)[0]]  # type: ignore[misc]
+        return listed if required else listed | None
     return tp
 
 
 def _parameter(cls: Any, f: dataclasses.Field[Any], opt: Option) -> inspect.Parameter:
-    tp = _cli_type(_field_type(cls, f))
-    default = inspect.Parameter.empty if f.default is dataclasses.MISSING else f.default
+    required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    tp = _cli_type(_field_type(cls, f), required)
+    default = inspect.Parameter.empty if required else f.default
     if opt.negate:
         tp, default = bool, False
-    elif tp is not _field_type(cls, f):
+    elif tp is not _field_type(cls, f) and not required:
         default = None
     elif opt.cli_default is not SAME:
         tp, default = tp | None, opt.cli_default
@@ -55,7 +58,10 @@ def _parameter(cls: Any, f: dataclasses.Field[Any], opt: Option) -> inspect.Para
         kw["metavar"] = opt.metavar
     if opt.show_default is not True:
         kw["show_default"] = opt.show_default
-    info = typer.Option(opt.flag(f.name), **kw)
+    if opt.argument:
+        info = typer.Argument(**kw)
+    else:
+        info = typer.Option(opt.flag(f.name), *([opt.short] if opt.short else []), **kw)
     return inspect.Parameter(
         f.name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=Annotated[tp, info]
     )

@@ -55,7 +55,6 @@ LAMBDA_REF_PER_S = 1.0
 """Rate that turns the planner's compliance (mm/N) into the filter's a1 (mm/(N·s))."""
 
 
-
 def force_profile(
     kind: str,
     target_n: float,

@@ -83,6 +83,10 @@ class Option:
     cli : str or None
         The option's name (``""``: ``--`` and the field name with dashes; None: not on
         the command line).
+    short : str
+        A one-letter alias (``-j``).
+    argument : bool
+        A positional argument, not an option.
     metavar : str, optional
         The value's placeholder in ``--help``.
     show_default : bool or str
@@ -108,6 +112,8 @@ class Option:
 
     help: str
     cli: str | None = ""
+    short: str = ""
+    argument: bool = False
     metavar: str | None = None
     show_default: bool | str = True
     unit: str = ""

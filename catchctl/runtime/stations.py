@@ -18,7 +18,6 @@ from catchctl.sensing.presets import FingertipParams
 __all__ = ["DEVICES", "activation_threshold", "guarded", "make_station", "station_limits"]
 
 
-
 def make_station(
     device: str,
     material: Material,
