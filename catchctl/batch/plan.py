@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from catchctl.batch.schema import KINDS
+from catchctl.core.names import RUN_KINDS
 
 __all__ = ["Plan", "RunSpec", "estimate_wall_s", "run_seed"]
 
@@ -141,7 +141,7 @@ class Plan:
 
     def counts(self) -> dict[str, int]:
         """Runs per kind."""
-        return {k: sum(r.kind == k for r in self.runs) for k in KINDS}
+        return {k: sum(r.kind == k for r in self.runs) for k in RUN_KINDS}
 
     def expected_wall_s(self, jobs: int = 1, startup_s: float = 0.0) -> float:
         """Estimated wall time on ``jobs`` workers: the plan's runs list-scheduled in order.

@@ -18,7 +18,6 @@ from typing import Any
 
 from catchctl.control.gains import parse_gains
 from catchctl.core.names import CHANNELS, DEVICES, EXCITATION_KINDS, FORCE_SOURCES, PROFILES
-from catchctl.core.names import RUN_KINDS as KINDS
 from catchctl.core.options import SAME, Option, options
 from catchctl.errors import InputError
 from catchctl.runtime.analyze_config import AnalyzeConfig
@@ -31,7 +30,6 @@ __all__ = [
     "CALIBRATION_SOURCES",
     "DEVICES",
     "FORCE_SOURCES",
-    "KINDS",
     "NAME_RE",
     "NAME_RULE",
     "PRESS_FIELDS",

@@ -213,7 +213,7 @@ def _analyze(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     }
 
 
-_KINDS = {"press": _press, "calibrate": _calibrate, "analyze": _analyze}
+_RUNNERS = {"press": _press, "calibrate": _calibrate, "analyze": _analyze}
 
 
 def execute_run(spec: dict[str, Any]) -> dict[str, Any]:
@@ -249,7 +249,7 @@ def execute_run(spec: dict[str, Any]) -> dict[str, Any]:
     }
     try:
         with _running():
-            info = _KINDS[spec["kind"]](spec, out)
+            info = _RUNNERS[spec["kind"]](spec, out)
         result.update(info)
         result["status"] = "done"
     except (KeyboardInterrupt, _Interrupted) as exc:

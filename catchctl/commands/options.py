@@ -30,7 +30,9 @@ def _field_type(cls: Any, f: dataclasses.Field[Any]) -> Any:
     """The field's annotation as a type (annotations are text in catchctl's modules)."""
     if not isinstance(f.type, str):
         return f.type
-    namespace = {"Path": Path, **vars(sys.modules[cls.__module__])}
+    # the text is read where it was written: the class (or base class) that declares it
+    owner = next(k for k in cls.__mro__ if f.name in vars(k).get("__annotations__", {}))
+    namespace = {"Path": Path, **vars(sys.modules[owner.__module__])}
     return eval(f.type, namespace)
 
 
