@@ -26,6 +26,8 @@ from catchctl.errors import (
     SafetyStop,
     signal_exit_code,
 )
+from catchctl.runtime.config_checks import check_ranges
+from catchctl.runtime.devices_config import DevicesCheckConfig
 from catchctl.runtime.press_config import PressConfig
 from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 
@@ -250,42 +252,28 @@ devices_app = typer.Typer(
 app.add_typer(devices_app, name="devices")
 
 
-@devices_app.command(
+def _devices_check(values: dict[str, Any]) -> None:
+    """Connect, read a few frames, report rates and health; move nothing unless --move."""
+    from catchctl.devices.hardware import check_station, require_hardware_sdks
+    from catchctl.devices.station_config import load_station_config
+
+    cfg = config_from_cli(DevicesCheckConfig, values)
+    check_ranges(cfg)
+    config = load_station_config(cfg.station)
+    require_hardware_sdks("devices check")
+    report = check_station(config, cfg.frames, cfg.move)
+    typer.echo(report.render())
+    if not report.ok:
+        raise typer.Exit(DeviceError.exit_code)
+
+
+devices_check_cmd = devices_app.command(
     "check",
     **command_kwargs(
         "catchctl devices check --station station.toml",
         "catchctl devices check --station station.toml --frames 120 --move",
     ),
-)
-@user_errors
-def devices_check_cmd(
-    station: Annotated[
-        Path,
-        typer.Option(
-            help="Station file (ports, arm address, limits); see docs/station.example.toml.",
-            metavar="FILE",
-            show_default=False,
-        ),
-    ],
-    frames: Annotated[
-        int, typer.Option(help="Tactile frames to read (1 to 100000).", metavar="N")
-    ] = 60,
-    move: Annotated[
-        bool, typer.Option("--move", help="Also move the arm (a short approach and retract).")
-    ] = False,
-) -> None:
-    """Connect, read a few frames, report rates and health; move nothing unless --move."""
-    from catchctl.devices.hardware import check_station, require_hardware_sdks
-    from catchctl.devices.station_config import load_station_config
-    from catchctl.runtime.checks import check_int
-
-    check_int("--frames", frames, 1, 100_000)
-    config = load_station_config(station)
-    require_hardware_sdks("devices check")
-    report = check_station(config, frames, move)
-    typer.echo(report.render())
-    if not report.ok:
-        raise typer.Exit(DeviceError.exit_code)
+)(user_errors(config_command(DevicesCheckConfig, _devices_check)))
 
 
 def _register_commands() -> None:
