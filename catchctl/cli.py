@@ -10,13 +10,15 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 import catchctl
 from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
+from catchctl.commands.options import config_command, config_from_cli, flag
+from catchctl.core.defaults import DEFAULT_MATERIAL
 from catchctl.errors import (
     EXIT_INTERRUPTED,
     CatchctlError,
@@ -24,6 +26,10 @@ from catchctl.errors import (
     SafetyStop,
     signal_exit_code,
 )
+from catchctl.runtime.config_checks import check_ranges
+from catchctl.runtime.devices_config import DevicesCheckConfig
+from catchctl.runtime.press_config import PressConfig
+from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 
 __all__ = ["app", "main", "user_errors"]
 
@@ -117,74 +123,18 @@ def _units() -> dict[str, str]:
     return UNITS
 
 
-@app.command(
-    "simulate",
-    **command_kwargs(
-        "catchctl simulate --material foam --indent-mm 2 --duration 5",
-        "catchctl simulate --material silicone-40a --force-n 8 --duration 10 --json",
-    ),
-)
-@user_errors
-def simulate_cmd(
-    material: Annotated[str, typer.Option(help="Material name, alias or TOML file.")],
-    duration: Annotated[float, typer.Option(help="Duration, s.")] = 10.0,
-    indent_mm: Annotated[
-        float | None, typer.Option("--indent-mm", help="Ramp-and-hold indentation depth, mm.")
-    ] = None,
-    force_n: Annotated[
-        float | None,
-        typer.Option("--force-n", help="Ramp-and-hold force instead of a depth (creep), N."),
-    ] = None,
-    ramp_s: Annotated[float, typer.Option("--ramp-s", help="Ramp time, s.")] = 1.0,
-    template: Annotated[
-        str, typer.Option(help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).")
-    ] = "sphere:13",
-    every: Annotated[float, typer.Option(help="Print a row every this many s.")] = 0.5,
-    seed: Annotated[int, typer.Option(help="Seed of the sensor noise.")] = 0,
-    noise_n: Annotated[
-        float | None,
-        typer.Option("--noise-n", help="Taxel force noise sd, N.", show_default="0"),
-    ] = None,
-    fingertip: Annotated[
-        str | None,
-        typer.Option(help="Fingertip preset (ideal, white-noise, px6ax-realistic, …) or file."),
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
-    material_file: MaterialFiles = None,
-    reading: Annotated[
-        str,
-        typer.Option(
-            help="How the contact force enters the PDE: contact-layer (docs/model.md §1) or "
-            "traction (the superseded face-traction reading)."
-        ),
-        # a literal, not model.material.DEFAULT_READING: help must not import the numerics
-        # (tests/test_cli_startup.py); test_cli_help checks the two agree
-    ] = "contact-layer",
-) -> None:
+def _simulate(values: dict[str, Any], as_json: bool) -> None:
     """Open-loop ramp-and-hold press on the built-in plant: watch the material relax or creep.
 
     With --indent-mm the fingertip ramps to the depth and holds it: the force relaxes.
     With --force-n the force ramps and holds: the indentation creeps.
     """
-    from catchctl.runtime.checks import SEED_MAX, check_float, check_int
+    cfg = config_from_cli(SimulateConfig, values, progress=not as_json)
+    check_simulate_config(cfg)  # before the numerics are imported (~0.9 s)
     from catchctl.runtime.simulate import simulate
 
-    check_float("--every", every, 0.0, 3600.0, lo_open=True, unit="s")
-    check_int("--seed", seed, 0, SEED_MAX)
-    result = simulate(
-        material=material,
-        duration_s=duration,
-        indent_mm=indent_mm,
-        force_n=force_n,
-        ramp_s=ramp_s,
-        template=template,
-        seed=seed,
-        noise_n=noise_n,
-        material_files=material_file or [],
-        progress=not as_json,
-        reading=reading,
-        fingertip=fingertip,
-    )
+    result = simulate(**cfg.simulate_kwargs())
+    every = cfg.every_s
     table = result.table(every)
     if as_json:
         typer.echo(json.dumps(result.to_json(every), indent=2))
@@ -194,126 +144,68 @@ def simulate_cmd(
     typer.echo(result.summary())
 
 
-@app.command(
-    "press",
+simulate_cmd = app.command(
+    "simulate",
     **command_kwargs(
-        "catchctl press --material foam",
-        "catchctl press --material foam --calibration results/calibration-nano-foam.toml "
-        "--target-force 6 --run-id foam-6n",
+        "catchctl simulate --material foam --indent-mm 2 --duration 5",
+        "catchctl simulate --material silicone-40a --force-n 8 --duration 10 --json",
     ),
+)(
+    user_errors(
+        config_command(
+            SimulateConfig,
+            _simulate,
+            extra=[(flag("as_json", "--json", "Print JSON."), "material_files")],
+        )
+    )
 )
-@user_errors
-def press_cmd(
-    material: Annotated[
-        str | None,
-        typer.Option(
-            help="Material name, alias (foam = nano-foam) or TOML file; a replay's own "
-            "material with --device replay.",
-            show_default="nano-foam",
-            metavar="NAME",
-        ),
-    ] = None,
-    target_force: Annotated[
-        float | None,
-        typer.Option(
-            "--target-force",
-            help="Target resultant force, N; at most the material's maximum force.",
-            show_default="the material's target force",
-            metavar="N",
-        ),
-    ] = None,
-    profile: Annotated[
-        str, typer.Option(help="Target force profile: step, ramp or sine.", metavar="KIND")
-    ] = "step",
-    duration: Annotated[
-        float, typer.Option(help="Duration, s (0 < S <= 3600).", metavar="S")
-    ] = 17.0,
-    template: Annotated[
-        str,
-        typer.Option(help="Fingertip: sphere:R, flat[:R] or cylinder:R (mm).", metavar="SHAPE"),
-    ] = "sphere:13",
-    gains: Annotated[
-        str, typer.Option(help="Admittance gains λ1,λ2 (λ1 > 0, 0 < λ2 < 1).", metavar="L1,L2")
-    ] = "0.2,0.5",
-    calibration: Annotated[
-        Path | None,
-        typer.Option(
-            help="Calibration file from catchctl calibrate (θ̂).",
-            show_default="θ from the material library",
-            metavar="FILE",
-        ),
-    ] = None,
-    seed: Annotated[
-        int, typer.Option(help="Seed of the simulated sensor noise (0 to 4294967295).", metavar="N")
-    ] = 0,
-    device: Annotated[
-        str, typer.Option(help="sim (built-in plant), hardware or replay.", metavar="DEVICE")
-    ] = "sim",
-    station: Annotated[
-        Path | None,
-        typer.Option(help="Station file, needed by --device hardware.", metavar="FILE"),
-    ] = None,
-    replay: Annotated[
-        Path | None, typer.Option(help="run.mcap, needed by --device replay.", metavar="FILE")
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Results folder.", metavar="DIR")] = Path("results"),
-    run_id: Annotated[
-        str | None,
-        typer.Option(
-            "--run-id",
-            help="Name of the run folder inside --out (one folder name, no path).",
-            show_default="press-MATERIAL-UTC-TIME-sSEED",
-            metavar="NAME",
-        ),
-    ] = None,
-    noise_n: Annotated[
-        float | None,
-        typer.Option(
-            "--noise-n",
-            help="Simulated taxel force noise sd, N (0 to 10).",
-            # a "[default: ...]" written into the help is eaten as rich markup
-            show_default="the preset's",
-            metavar="N",
-        ),
-    ] = None,
-    fingertip: Annotated[
-        str, typer.Option(help="Simulated fingertip: a preset's name or its TOML file.")
-    ] = "white-noise",
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
-    material_file: MaterialFiles = None,
-) -> None:
+
+
+_JSON_SUMMARY = flag("as_json", "--json", "Print the summary as JSON.")
+
+
+def _echo_press(s: dict[str, Any], run_dir: Path) -> None:
+    """A press's summary on stdout: the settings, one row per sample time, where it went."""
+    typer.echo(
+        f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
+        f"gains {s['gains']}, θ̂ from {s['theta_source']}"
+    )
+    typer.echo(
+        f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
+        f" {'FTE_true N':>10} {'CDE_true':>8}"
+    )
+    for row in s["samples"]:
+        if not row["available"]:
+            typer.echo(f"{row['t_s']:>6g}   (not reached)")
+            continue
+        true = ""
+        if "fte_true_n" in row:
+            true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
+        typer.echo(
+            f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
+            f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
+        )
+    typer.echo(
+        "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
+        f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
+    )
+    typer.echo(f"log, report and summary: {run_dir}")
+
+
+def _press(values: dict[str, Any], as_json: bool) -> None:
     """Press with the dual-loop controller; log to MCAP; report FTE and CDE.
 
     Writes OUT/RUN-ID/ with run.mcap, report.png and summary.json. Ctrl-C, SIGTERM and
     SIGHUP retract, close the log and write the summary (exit 130, 143, 129).
     """
-    from catchctl.runtime.press_config import DEFAULT_MATERIAL, PressConfig, check_press_config
+    from catchctl.runtime.press_config import check_press_config
 
-    if material is None and not as_json:
-        if device == "replay":
+    if values["material"] is None and not as_json:
+        if values["device"] == "replay":
             typer.echo("material: the replayed log's (choose with --material)")
         else:
             typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
-    cfg = PressConfig(
-        material=material,
-        target_force_n=target_force,
-        profile=profile,
-        duration_s=duration,
-        template=template,
-        gains=gains,
-        calibration=calibration,
-        seed=seed,
-        device=device,
-        out=out,
-        run_id=run_id,
-        noise_n=noise_n,
-        fingertip=fingertip,
-        material_files=tuple(material_file or ()),
-        station_file=station,
-        replay=replay,
-        progress=True,
-        command_line=tuple(sys.argv),
-    )
+    cfg = config_from_cli(PressConfig, values, progress=True, command_line=tuple(sys.argv))
     # the checks that need no numerics come before the numerics are imported (~0.5 s),
     # so that bad options are answered at once; run_press repeats them (it is also
     # called from Python), which costs microseconds
@@ -329,30 +221,7 @@ def press_cmd(
     if as_json:
         typer.echo(json.dumps(s, indent=2, default=float))
     else:
-        typer.echo(
-            f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
-            f"gains {s['gains']}, θ̂ from {s['theta_source']}"
-        )
-        typer.echo(
-            f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
-            f" {'FTE_true N':>10} {'CDE_true':>8}"
-        )
-        for row in s["samples"]:
-            if not row["available"]:
-                typer.echo(f"{row['t_s']:>6g}   (not reached)")
-                continue
-            true = ""
-            if "fte_true_n" in row:
-                true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
-            typer.echo(
-                f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
-                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
-            )
-        typer.echo(
-            "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
-            f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
-        )
-        typer.echo(f"log, report and summary: {result.run_dir}")
+        _echo_press(s, result.run_dir)
     outcome = result.outcome
     if outcome.stop_reason:
         typer.echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)
@@ -364,6 +233,16 @@ def press_cmd(
         raise typer.Exit(outcome.error_exit_code or SafetyStop.exit_code)
 
 
+press_cmd = app.command(
+    "press",
+    **command_kwargs(
+        "catchctl press --material foam",
+        "catchctl press --material foam --calibration results/calibration-nano-foam.toml "
+        "--target-force 6 --run-id foam-6n",
+    ),
+)(user_errors(config_command(PressConfig, _press, extra=[(_JSON_SUMMARY, "material_files")])))
+
+
 devices_app = typer.Typer(
     help="Check the devices of a station.",
     cls=CatchctlGroup,
@@ -373,42 +252,28 @@ devices_app = typer.Typer(
 app.add_typer(devices_app, name="devices")
 
 
-@devices_app.command(
+def _devices_check(values: dict[str, Any]) -> None:
+    """Connect, read a few frames, report rates and health; move nothing unless --move."""
+    from catchctl.devices.hardware import check_station, require_hardware_sdks
+    from catchctl.devices.station_config import load_station_config
+
+    cfg = config_from_cli(DevicesCheckConfig, values)
+    check_ranges(cfg)
+    config = load_station_config(cfg.station)
+    require_hardware_sdks("devices check")
+    report = check_station(config, cfg.frames, cfg.move)
+    typer.echo(report.render())
+    if not report.ok:
+        raise typer.Exit(DeviceError.exit_code)
+
+
+devices_check_cmd = devices_app.command(
     "check",
     **command_kwargs(
         "catchctl devices check --station station.toml",
         "catchctl devices check --station station.toml --frames 120 --move",
     ),
-)
-@user_errors
-def devices_check_cmd(
-    station: Annotated[
-        Path,
-        typer.Option(
-            help="Station file (ports, arm address, limits); see docs/station.example.toml.",
-            metavar="FILE",
-            show_default=False,
-        ),
-    ],
-    frames: Annotated[
-        int, typer.Option(help="Tactile frames to read (1 to 100000).", metavar="N")
-    ] = 60,
-    move: Annotated[
-        bool, typer.Option("--move", help="Also move the arm (a short approach and retract).")
-    ] = False,
-) -> None:
-    """Connect, read a few frames, report rates and health; move nothing unless --move."""
-    from catchctl.devices.hardware import check_station, require_hardware_sdks
-    from catchctl.devices.station_config import load_station_config
-    from catchctl.runtime.checks import check_int
-
-    check_int("--frames", frames, 1, 100_000)
-    config = load_station_config(station)
-    require_hardware_sdks("devices check")
-    report = check_station(config, frames, move)
-    typer.echo(report.render())
-    if not report.ok:
-        raise typer.Exit(DeviceError.exit_code)
+)(user_errors(config_command(DevicesCheckConfig, _devices_check)))
 
 
 def _register_commands() -> None:

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, KDTree, QhullError
 
+from catchctl.core.defaults import SAMPLE_TIMES_S
 from catchctl.errors import InputError
 
 __all__ = [
@@ -41,7 +42,6 @@ __all__ = [
     "project_to_plane",
 ]
 
-SAMPLE_TIMES_S: tuple[float, ...] = (5.0, 9.0, 13.0, 17.0)
 """The paper's sample times (Table II), s."""
 
 CDE_WEIGHTS: tuple[float, float] = (0.4, 0.6)

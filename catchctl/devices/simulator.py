@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from catchctl.core.commands import DepthCommand, ForceCommand
+from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.core.frames import GroundTruth, SensorFrame
 from catchctl.core.station import CHANNEL_FIELD, CHANNEL_RESULTANT, CHANNEL_TAXELS, StationInfo
 from catchctl.devices.latch import FrameLatch
@@ -80,7 +81,7 @@ class SimulatorConfig:
     """
 
     template: Template = field(default_factory=SphereTip)
-    dt: float = 1e-3
+    dt: float = CONTROL_DT_S
     lateral_spacing_mm: float = 2.0
     depth_cells: int = 12
     scheme: str = "bdf2"

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from catchctl.core.frames import SensorFrame
+from catchctl.core.names import FORCE_SOURCES
 from catchctl.errors import CalibrationError
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale, laplacian, node_index
@@ -37,7 +38,6 @@ from catchctl.model.laplacian import face_source_scale, laplacian, node_index
 __all__ = ["FORCE_SOURCES", "FieldRegressor", "RegressorSample", "estimate_taxel_noise"]
 
 ForceSource = Literal["field", "taxels"]
-FORCE_SOURCES: tuple[str, ...] = ("field", "taxels")
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ from typing import Any
 import tomli_w
 
 from catchctl.core.files import atomic_write_text
+from catchctl.core.names import PARAM_NAMES
 from catchctl.errors import InputError, MaterialError
 from catchctl.model.material import Theta
 from catchctl.runtime.plausible import check_theta
@@ -135,7 +136,7 @@ class CalibrationRecord:
             "identifiability": self.identifiability,
             "software_version": self.software_version,
             "created_utc": self.created_utc,
-            "units": {k: UNITS[k] for k in Theta.NAMES},
+            "units": {k: UNITS[k] for k in PARAM_NAMES},
             "reading": "traction" if self.contact_layer_mm is None else "contact-layer",
             "theta": self.theta.to_dict(),
             "halfwidth_95": {k: _finite(v) for k, v in self.halfwidth.items()},
