@@ -23,7 +23,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,11 +32,11 @@ import numpy as np
 
 import catchctl
 from catchctl.devices.protocol import (
-    ForceCommand,
     SensorFrame,
     Station,
     TaxelLayout,
 )
+from catchctl.devices.safety import GuardedStation
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import (
     CalibrationError,
@@ -95,11 +95,13 @@ from catchctl.runtime.calibration_file import (
     write_calibration,
 )
 from catchctl.runtime.checks import SEED_MAX, check_float, check_int
+from catchctl.runtime.engine import FrameList, close_log, run_plan
 from catchctl.runtime.files import atomic_write_bytes
 from catchctl.runtime.open_loop import CONTROL_DT_S
 from catchctl.runtime.outputs import check_output_dir
+from catchctl.runtime.plans import excitation_plan
 from catchctl.runtime.plausible import check_material
-from catchctl.runtime.run_loop import ProgressLines
+from catchctl.runtime.progress import Progress
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded
 from catchctl.sensing.sensor_model import SensorModel
@@ -585,90 +587,41 @@ def run_excitation(
     station: Station,
     program: ExcitationProgram,
     recorder: RunRecorder | None = None,
-    progress: Callable[[float], None] | None = None,
+    progress: Progress | None = None,
     control_dt_s: float = CONTROL_DT_S,
 ) -> list[SensorFrame]:
     """Run a force program on ``station`` at ``1/control_dt_s`` Hz; return its frames.
 
-    Every frame and every command goes to ``recorder``. The station is staged here and
-    always stopped and unstaged; a :class:`~catchctl.errors.SafetyStop` (force or depth
-    beyond the limits) propagates after that.
+    The plan is :func:`~catchctl.runtime.plans.excitation_plan`, run by the engine like
+    every run: every frame and every command goes to ``recorder``, whose log is closed
+    with how the run ended; the station is always stopped and unstaged. A
+    :class:`~catchctl.errors.SafetyStop` (force or depth beyond the limits), a device
+    fault or an interrupt propagates after that.
     """
     steps = round(program.duration_s / control_dt_s)
     forces = np.asarray(program.force(np.arange(1, steps + 1) * control_dt_s))
     frames: list[SensorFrame] = []
-
-    def take() -> None:
-        frame = station.read_frame()
-        if frame is not None:
-            frames.append(frame)
-            if recorder is not None:
-                recorder.write_frame(frame)
-
-    station.stage()
-    try:
-        for k in range(steps):
-            take()
-            t = k * control_dt_s
-            cmd = ForceCommand(float(forces[k]))
-            station.command(cmd)
-            if recorder is not None:
-                recorder.write_command(t, cmd)
-            station.wait_until((k + 1) * control_dt_s)
-            if progress is not None and k % 50 == 0:
-                progress(t)
-        take()
-    finally:
-        station.stop()
-        station.unstage()
+    subscribers: list[Any] = [FrameList(frames)]
+    if recorder is not None:
+        subscribers.append(_CommandLog(recorder))
+    outcome = run_plan(
+        excitation_plan(forces, control_dt_s),
+        station,
+        subscribers=subscribers,
+        recorder=recorder,
+        progress=progress,
+    )
+    if recorder is not None:
+        close_log(recorder, outcome)
+    outcome.raise_error()
     return frames
 
 
-class _Progress:
-    """Progress on stderr: a rich bar on a terminal, else timestamped lines (when asked)."""
+class _CommandLog:
+    """Writes every force command to the run's log."""
 
-    def __init__(self, enabled: bool, total: float) -> None:
-        import sys
-
-        self._bar = None
-        self._lines: ProgressLines | None = None
-        self._done = 0.0
-        if enabled and sys.stderr.isatty():
-            from rich.console import Console
-            from rich.progress import Progress
-
-            self._bar = Progress(console=Console(stderr=True), transient=True)
-            self._task = self._bar.add_task("calibrate", total=total)
-            self._bar.start()
-        elif enabled:
-            self._lines = ProgressLines("calibrate", total, unit="s of excitation")
-
-    def run(self, label: str) -> Callable[[float], None] | None:
-        base = self._done
-        if self._lines is not None:
-            lines = self._lines
-            lines.line(f"run {label}")
-            return lambda t: lines.update(base + t)
-        if self._bar is None:
-            return None
-        self._bar.update(self._task, description=label)
-
-        def update(t: float) -> None:
-            self._bar.update(self._task, completed=base + t)  # type: ignore[union-attr]
-
-        return update
-
-    def finish_run(self, duration: float) -> None:
-        self._done += duration
-
-    def note(self, text: str) -> None:
-        """A timestamped line (line mode only)."""
-        if self._lines is not None:
-            self._lines.line(text)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
+    def __init__(self, recorder: RunRecorder) -> None:
+        self.on_command = recorder.write_command
 
 
 def _record_run(
@@ -678,12 +631,13 @@ def _record_run(
     program: ExcitationProgram,
     run_id: str,
     channel: str,
-    progress: _Progress,
+    progress: Progress | None,
 ) -> RunData:
     run_dir = Path(cfg.out) / run_id
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "run.mcap"
     info = station.info
+    limits = station.limits if isinstance(station, GuardedStation) else material.limits
     meta = {
         "kind": "calibration",
         "run_id": run_id,
@@ -696,15 +650,17 @@ def _record_run(
         "true_theta": info.metadata.get("true_theta"),
         "true_contact_layer_mm": info.metadata.get("contact_layer_mm"),
         "duration_s": program.duration_s,
+        # the limits the guard enforces (the material's, or a stricter rig's)
         "limits": {
-            "max_force_n": material.limits.max_force_n,
-            "max_depth_mm": material.limits.max_depth_mm,
+            "max_force_n": limits.max_force_n,
+            "max_depth_mm": limits.max_depth_mm,
         },
         "command_line": list(cfg.command_line),
     }
+    if progress is not None:
+        progress.segment(run_id)
     with RunRecorder(path, meta, station=info) as rec:
-        frames = run_excitation(station, program, rec, progress.run(f"{run_id}"))
-    progress.finish_run(program.duration_s)
+        frames = run_excitation(station, program, rec, progress)
     return RunData(
         run_id=run_id,
         path=path,
@@ -1479,7 +1435,11 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
         station = guarded(device, material)
         kinds = cfg.programs or DEFAULT_SEQUENCE
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"{time.time_ns() % 10**6:06d}"
-        progress = _Progress(cfg.progress, cfg.runs * cfg.duration_s)
+        progress = (
+            Progress("calibrate", cfg.runs * cfg.duration_s, unit="s of excitation")
+            if cfg.progress
+            else None
+        )
         t0 = time.perf_counter()
         try:
             for i in range(cfg.runs):
@@ -1509,7 +1469,8 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
             )
             raise
         finally:
-            progress.close()
+            if progress is not None:
+                progress.close()
         timings["runs_s"] = time.perf_counter() - t0
     runs.extend(replays)
     t0 = time.perf_counter()

@@ -10,7 +10,9 @@ import pandas as pd
 
 from catchctl.analysis.metrics import hull_area
 from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, Station
-from catchctl.errors import InputError
+from catchctl.runtime.engine import FrameList, run_plan
+from catchctl.runtime.plans import open_loop_plan
+from catchctl.runtime.progress import Progress
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 
 __all__ = ["OpenLoopRun", "ramp_hold", "run_open_loop"]
@@ -71,33 +73,23 @@ def run_open_loop(
     program: Callable[[float], DepthCommand | ForceCommand],
     duration_s: float,
     control_dt_s: float = CONTROL_DT_S,
-    progress: Callable[[float], None] | None = None,
+    progress: Progress | None = None,
 ) -> OpenLoopRun:
     """Run ``program(t)`` on ``station`` for ``duration_s``, commanding every ``control_dt_s``.
 
-    The station is staged, driven, stopped and unstaged here; the frames it produced are
-    returned whatever happens (stop runs in ``finally``).
+    The plan is :func:`~catchctl.runtime.plans.open_loop_plan`, run by the engine like
+    every run: the station is staged, driven, stopped and unstaged there, and a safety
+    stop, a device fault or an interrupt propagates after the station has stopped.
+
+    Raises
+    ------
+    InputError
+        A duration that is not a finite number > 0 (nothing was started).
     """
-    if not np.isfinite(duration_s) or duration_s <= 0:
-        raise InputError(f"duration must be > 0 s, got {duration_s!r}")
+    plan = open_loop_plan(program, duration_s, control_dt_s)
     frames: list[SensorFrame] = []
-    station.stage()
-    try:
-        steps = round(duration_s / control_dt_s)
-        for k in range(steps + 1):
-            t = k * control_dt_s
-            frame = station.read_frame()
-            if frame is not None:
-                frames.append(frame)
-            if k == steps:
-                break
-            station.command(program(t + control_dt_s))
-            station.wait_until(t + control_dt_s)
-            if progress is not None and k % 100 == 0:
-                progress(t)
-    finally:
-        station.stop()
-        station.unstage()
+    outcome = run_plan(plan, station, subscribers=[FrameList(frames)], progress=progress)
+    outcome.raise_error()
     from catchctl.runtime.stations import activation_threshold, crosstalk_fraction
 
     return OpenLoopRun(

@@ -26,6 +26,7 @@ from catchctl.control.press_controller import (
     force_profile,
 )
 from catchctl.devices.protocol import SensorFrame, TaxelLayout
+from catchctl.devices.safety import GuardedStation
 from catchctl.errors import InputError, OutputError
 from catchctl.materials import resolve_material
 from catchctl.model.material import Material, Theta
@@ -33,6 +34,7 @@ from catchctl.model.templates import parse_template
 from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
 from catchctl.runtime.checks import check_float
+from catchctl.runtime.engine import RunOutcome, close_log
 from catchctl.runtime.files import atomic_write_bytes, atomic_write_text
 from catchctl.runtime.plausible import check_material, check_theta
 from catchctl.runtime.press_config import (
@@ -43,7 +45,8 @@ from catchctl.runtime.press_config import (
     PressConfig,
     check_press_config,
 )
-from catchctl.runtime.run_loop import ProgressBar, RunOutcome, run_press_loop
+from catchctl.runtime.progress import Progress
+from catchctl.runtime.run_loop import run_press_loop
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import (
     activation_threshold,
@@ -111,8 +114,7 @@ class _Trace:
         self.yz = np.asarray(layout.positions_mm, dtype=float)
         self.frames: list[SensorFrame] = []
         self.reference: list[tuple[float, np.ndarray, np.ndarray, float]] = []
-        self.controls: list[ControlOutput] = []
-        self._k = 0
+        self.controls: list[ControlOutput] = []  # every CONTROL_LOG_EVERY-th step's
         self.recorder: RunRecorder | None = None
         self.frame_period_s = 0.0
         self.crosstalk = 0.0  # the fingertip model's, for the measured sub-taxel area
@@ -145,9 +147,7 @@ class _Trace:
             )
 
     def on_control(self, out: ControlOutput) -> None:
-        if self._k % CONTROL_LOG_EVERY == 0:
-            self.controls.append(out)
-        self._k += 1
+        self.controls.append(out)
 
     def truth(self) -> TruthArrays | None:
         """The plant's truth per frame (float32 as logged), or None off the simulator."""
@@ -245,19 +245,13 @@ class _Trace:
 
 
 class _Log:
-    """Records frames, commands and controller state to the run's MCAP log."""
+    """Records commands and controller state to the run's MCAP log (the plan records them
+    at 100 Hz; the engine writes the frames and the stop)."""
 
     def __init__(self, recorder: RunRecorder) -> None:
         self.recorder = recorder
-        self._k = 0
-
-    def on_frame(self, frame: SensorFrame) -> None:
-        self.recorder.write_frame(frame)
 
     def on_control(self, out: ControlOutput) -> None:
-        k, self._k = self._k, self._k + 1
-        if k % CONTROL_LOG_EVERY:
-            return
         r, t = self.recorder, out.t
         r.write(schemas.TOPIC_DEPTH_COMMAND, t, depth=out.command_depth_mm)
         r.write(
@@ -275,16 +269,6 @@ class _Log:
             admittance_output=out.admittance_mm,
             boundary_value=out.boundary_mm,
         )
-
-    def on_end(self, outcome: RunOutcome) -> None:
-        if outcome.stop_reason:
-            self.recorder.write(
-                schemas.TOPIC_SAFETY,
-                outcome.duration_s,
-                reason=outcome.stop_reason,
-                limit="interrupt" if outcome.interrupted else "safety",
-                stop=True,
-            )
 
 
 def _theta_for(cfg: PressConfig, material: Material) -> tuple[Theta, str, list[str], float | None]:
@@ -383,20 +367,37 @@ def _controller(
         ) from None
 
 
-def run_press(cfg: PressConfig) -> PressResult:
-    """Run one press and write its folder. Everything is checked before anything moves.
+@dataclass
+class _Press:
+    """A press that passed every check: what it runs on and with."""
 
-    Raises
-    ------
-    InputError, GainError, MaterialError
-        Bad configuration (nothing was started).
-    """
-    tip = check_press_config(cfg)
+    material: Material
+    tip: Any
+    theta: Theta
+    theta_source: str
+    warnings: list[str]
+    gains: Any
+    template: Any
+    target: float
+    controller: PressController
+    device: Any
+    station: GuardedStation
+
+
+def _material_for(cfg: PressConfig) -> Material:
+    """The material pressed: ``--material``, else the replayed log's, else the default."""
     replayed = _replayed_material(cfg)
     material = resolve_material(cfg.material or replayed or DEFAULT_MATERIAL, cfg.material_files)
     if replayed is not None and material.name != replayed:
         raise InputError(f"{cfg.replay}: the log is a run on {replayed}, not {material.name}")
     check_material(material)
+    return material
+
+
+def _prepare(cfg: PressConfig) -> _Press:
+    """Check everything and build the controller and the guarded station; nothing moves."""
+    tip = check_press_config(cfg)
+    material = _material_for(cfg)
     gains = parse_gains(cfg.gains)
     template = parse_template(cfg.template)
     theta, theta_source, warnings, layer = _theta_for(cfg, material)
@@ -416,20 +417,8 @@ def run_press(cfg: PressConfig) -> PressResult:
     profile = force_profile(cfg.profile, target)
     peak = _profile_peak(profile, cfg.duration_s)
     _check_force_limit(peak, material.limits.max_force_n, material.name)
-    controller = _controller(
-        material,
-        theta,
-        theta_source,
-        template,
-        gains,
-        PressTargets(profile, target, material.limits.max_depth_mm),
-        layer,
-    )
-    if not controller.reachable:
-        warnings.append(
-            f"target {target:g} N is not reached quasi-statically within the safe depth "
-            f"({material.limits.max_depth_mm:g} mm) with θ̂ from {theta_source}"
-        )
+    targets = PressTargets(profile, target, material.limits.max_depth_mm)
+    controller = _controller(material, theta, theta_source, template, gains, targets, layer)
     device = make_station(
         cfg.device,
         material,
@@ -442,34 +431,56 @@ def run_press(cfg: PressConfig) -> PressResult:
     rig = station_limits(device)
     if rig is not None:
         _check_force_limit(peak, rig.max_force_n, f"the rig ({cfg.station_file})")
+    station = guarded(device, material, rig)
+    # the controller plans and rate-limits within the limits the guard enforces (the
+    # stricter of the material's and the rig's), not the material's alone
+    enforced = station.limits
+    if (enforced.max_depth_mm, enforced.max_speed_mm_s) != (
+        targets.max_depth_mm,
+        targets.max_speed_mm_s,
+    ):
+        targets = PressTargets(profile, target, enforced.max_depth_mm, enforced.max_speed_mm_s)
+        controller = _controller(material, theta, theta_source, template, gains, targets, layer)
+    if not controller.reachable:
+        warnings.append(
+            f"target {target:g} N is not reached quasi-statically within the safe depth "
+            f"({targets.max_depth_mm:g} mm) with θ̂ from {theta_source}"
+        )
     # the field observer steps at the station's frame period, not an assumed 60 Hz
     controller.use_frame_period(1.0 / device.info.frame_rate_hz)
-    station = guarded(device, material, rig)
-    run_id = cfg.run_id or new_run_id(material.name, cfg.seed)
-    run_dir = Path(cfg.out) / run_id
+    return _Press(
+        material, tip, theta, theta_source, warnings, gains, template, target, controller,
+        device, station,
+    )  # fmt: skip
+
+
+def _metadata(cfg: PressConfig, p: _Press, run_id: str) -> dict[str, Any]:
+    """The run's metadata record (recording/schemas.py), with ``cfg.extra_metadata``."""
+    limits = p.station.limits
     metadata = {
         "kind": "press",
         "run_id": run_id,
-        "material": material.name,
+        "material": p.material.name,
         "device": cfg.device,
-        "theta_used": theta.as_dict(),
-        "theta_source": theta_source,
-        "gains": {"lambda1": gains.lambda1, "lambda2": gains.lambda2},
-        "target_force_n": target,
+        "theta_used": p.theta.as_dict(),
+        "theta_source": p.theta_source,
+        "gains": {"lambda1": p.gains.lambda1, "lambda2": p.gains.lambda2},
+        "target_force_n": p.target,
         "profile": cfg.profile,
         "duration_s": cfg.duration_s,
-        "template": template.describe(),
+        "template": p.template.describe(),
         "seed": cfg.seed,
         "sample_times_s": list(cfg.sample_times_s),
-        "frame_period_s": controller.frame_period_s,
+        "frame_period_s": p.controller.frame_period_s,
+        # the limits the guard enforced and the controller planned within
         "limits": {
-            "max_force_n": material.limits.max_force_n,
-            "max_depth_mm": material.limits.max_depth_mm,
-            "max_speed_mm_s": 20.0,
+            "max_force_n": limits.max_force_n,
+            "max_depth_mm": limits.max_depth_mm,
+            "max_speed_mm_s": limits.max_speed_mm_s,
         },
         "channels_used": ["resultant", "taxels"],
         "command_line": list(cfg.command_line),
-        "fingertip": tip.describe() if cfg.device == "sim" else "the station's own fingertip",
+        "fingertip": p.tip.describe() if cfg.device == "sim" else "the station's own fingertip",
         "ground_truth_topics": list(schemas.GROUND_TRUTH_TOPICS) if cfg.device == "sim" else [],
         "contact_area_definitions": {
             "hull_area_mm2": "convex hull of the activated taxel positions (paper §V-C), mm²",
@@ -483,59 +494,101 @@ def run_press(cfg: PressConfig) -> PressResult:
     if clash:
         raise InputError(f"run metadata key {clash[0]!r} is set by press itself")
     metadata.update(cfg.extra_metadata)
+    return metadata
+
+
+def _make_run_dir(run_dir: Path) -> None:
     try:
         run_dir.mkdir(parents=True, exist_ok=False)
     except FileExistsError:
         raise InputError(f"run folder {run_dir} exists already; choose another --run-id") from None
     except OSError as exc:
         raise OutputError(f"cannot create the run folder {run_dir}: {exc.strerror}") from None
-    threshold = activation_threshold(device)
+
+
+def _summary(
+    cfg: PressConfig,
+    p: _Press,
+    run_id: str,
+    outcome: RunOutcome,
+    samples: list[dict[str, Any]],
+    measured_only: bool,
+) -> dict[str, Any]:
+    """``summary.json``."""
+    return {
+        "run_id": run_id,
+        "material": p.material.name,
+        "device": cfg.device,
+        "target_force_n": p.target,
+        "profile": cfg.profile,
+        "completed": outcome.completed,
+        "stop_reason": outcome.stop_reason,
+        "duration_s": outcome.duration_s,
+        "theta_used": p.theta.as_dict(),
+        "theta_source": p.theta_source,
+        "gains": [p.gains.lambda1, p.gains.lambda2],
+        "seed": cfg.seed,
+        "samples": samples,
+        "metrics_against": "measured only (no ground truth off the simulator)"
+        if measured_only
+        else "measured and ground truth",
+        "fingertip": p.tip.name if cfg.device == "sim" else None,
+        "units": UNITS,
+        "catchctl_version": catchctl.__version__,
+        "warnings": p.warnings,
+        **cfg.extra_metadata,
+    }
+
+
+def run_press(cfg: PressConfig) -> PressResult:
+    """Run one press and write its folder. Everything is checked before anything moves.
+
+    Raises
+    ------
+    InputError, GainError, MaterialError
+        Bad configuration (nothing was started).
+    """
+    p = _prepare(cfg)
+    run_id = cfg.run_id or new_run_id(p.material.name, cfg.seed)
+    run_dir = Path(cfg.out) / run_id
+    metadata = _metadata(cfg, p, run_id)
+    _make_run_dir(run_dir)
+    station, controller = p.station, p.controller
+    threshold = activation_threshold(p.device)
     sensor = SensorModel(station.info.taxels, controller.grid, quantum_n=0.0, threshold_n=threshold)
     trace = _Trace(station.info.taxels, controller, sensor)
     trace.frame_period_s = 1.0 / station.info.frame_rate_hz
-    trace.crosstalk = crosstalk_fraction(device)
+    trace.crosstalk = crosstalk_fraction(p.device)
     with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
         trace.recorder = recorder
-        subscribers: list[Any] = [_Log(recorder), trace]
-        if cfg.progress:
-            subscribers.append(ProgressBar(cfg.duration_s, f"press {material.name}"))
-        outcome = run_press_loop(station, controller, cfg.duration_s, subscribers)
+        progress = Progress(f"press {p.material.name}", cfg.duration_s) if cfg.progress else None
+        try:
+            outcome = run_press_loop(
+                station,
+                controller,
+                cfg.duration_s,
+                [_Log(recorder), trace],
+                record_every=CONTROL_LOG_EVERY,
+                recorder=recorder,
+                progress=progress,
+            )
+        finally:
+            if progress is not None:
+                progress.close()
         # a SIGTERM from here on waits until the log, report and summary are written
         with deferred_signals():
             samples = trace.metrics(cfg.sample_times_s)
-            title = f"press {material.name} ({run_id}), target {target:g} N, {cfg.profile}"
+            title = f"press {p.material.name} ({run_id}), target {p.target:g} N, {cfg.profile}"
             from catchctl.analysis.press_report import render_press_report
 
             png = render_press_report(
-                trace.arrays(), title, theta.as_dict(), cfg.sample_times_s, outcome.stop_reason
+                trace.arrays(), title, p.theta.as_dict(), cfg.sample_times_s, outcome.stop_reason
             )
             recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
-            recorder.close(outcome.stop_reason)
+            close_log(recorder, outcome)
             atomic_write_bytes(run_dir / "report.png", png)
-            summary = {
-                "run_id": run_id,
-                "material": material.name,
-                "device": cfg.device,
-                "target_force_n": target,
-                "profile": cfg.profile,
-                "completed": outcome.completed,
-                "stop_reason": outcome.stop_reason,
-                "duration_s": outcome.duration_s,
-                "theta_used": theta.as_dict(),
-                "theta_source": theta_source,
-                "gains": [gains.lambda1, gains.lambda2],
-                "seed": cfg.seed,
-                "samples": samples,
-                "metrics_against": "measured and ground truth"
-                if trace.truth() is not None
-                else "measured only (no ground truth off the simulator)",
-                "fingertip": tip.name if cfg.device == "sim" else None,
-                "units": UNITS,
-                "catchctl_version": catchctl.__version__,
-                "warnings": warnings,
-                **cfg.extra_metadata,
-            }
+            summary = _summary(cfg, p, run_id, outcome, samples, trace.truth() is None)
             atomic_write_text(
                 run_dir / "summary.json", json.dumps(summary, indent=2, default=float)
             )
-    return PressResult(run_dir, summary, outcome, warnings)
+    return PressResult(run_dir, summary, outcome, p.warnings)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,7 @@ from catchctl.model.templates import parse_template
 from catchctl.runtime.checks import SEED_MAX, check_float, check_int
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
 from catchctl.runtime.plausible import check_material
-from catchctl.runtime.run_loop import ProgressLines
+from catchctl.runtime.progress import Progress
 from catchctl.sensing.presets import load_fingertip
 from catchctl.units import UNITS
 
@@ -185,21 +184,12 @@ def simulate(
         value = ramp_hold(t, level, ramp_s)
         return DepthCommand(value) if mode == "indent" else ForceCommand(value)
 
-    if progress and not sys.stderr.isatty():
-        lines = ProgressLines(f"simulate {mat.name}", duration_s)
-        lines.update(0.0, force=True)
-        run = run_open_loop(station, program, duration_s, progress=lines.update)
-        lines.update(duration_s, force=True)
-    elif progress:
-        from rich.progress import Progress
-
-        with Progress(transient=True) as bar:
-            task = bar.add_task("simulating", total=duration_s)
-            run = run_open_loop(
-                station, program, duration_s, progress=lambda t: bar.update(task, completed=t)
-            )
-    else:
-        run = run_open_loop(station, program, duration_s)
+    bar = Progress(f"simulate {mat.name}", duration_s) if progress else None
+    try:
+        run = run_open_loop(station, program, duration_s, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
     return SimulationResult(
         mat, mode, level, run, shape.describe(), "custom" if tip is None else tip.name, ramp_s
     )

@@ -1,0 +1,138 @@
+"""Progress of a run on stderr: one implementation for press, calibrate and simulate.
+
+On a terminal a transient rich bar; anywhere else (a batch log, CI) plain timestamped
+lines, at most one every few seconds of wall time, so the run is seen to advance without
+a live display's control codes. The run engine advances it from station time
+(:func:`~catchctl.runtime.engine.run_plan`); a command that runs several plans in turn
+(calibrate's excitations) starts a segment for each, and the bar counts them all.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["Progress", "ProgressLines", "stamp"]
+
+
+def stamp() -> str:
+    """The UTC time of a progress line, ``2026-12-16T15:04:05Z``."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+class ProgressLines:
+    """Progress as plain timestamped lines, for a stderr that is not a terminal.
+
+    A line at the start, then at most one every ``every_s`` of wall time, and one at the
+    end: a batch log or CI sees the run advance without a live display's control codes.
+    """
+
+    def __init__(
+        self,
+        label: str,
+        total: float,
+        unit: str = "s of station time",
+        every_s: float = 5.0,
+        echo: Callable[[str], None] | None = None,
+    ) -> None:
+        self.label, self.total, self.unit, self.every_s = label, total, unit, every_s
+        self._echo = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+        self._t0 = time.monotonic()
+        self._last = -math.inf
+
+    def line(self, text: str) -> None:
+        """One timestamped line."""
+        self._echo(f"{stamp()} {self.label}: {text}")
+
+    def update(self, done: float, force: bool = False) -> None:
+        """Report ``done`` of the total if ``every_s`` has passed since the last line."""
+        now = time.monotonic()
+        if force or now - self._last >= self.every_s:
+            self._last = now
+            self.line(f"{done:.4g} of {self.total:.4g} {self.unit} ({now - self._t0:.1f} s wall)")
+
+
+class Progress:
+    """A progress display over ``total`` (station time, s): a bar or lines.
+
+    Parameters
+    ----------
+    label : str
+        What runs (``press nano-foam``).
+    total : float
+        The station time of all its runs, s.
+    unit : str
+        What ``total`` counts, for the lines.
+    live : bool, optional
+        A rich bar (default: when stderr is a terminal), else lines.
+    echo : callable, optional
+        Where lines go (default: stderr).
+    """
+
+    def __init__(
+        self,
+        label: str,
+        total: float,
+        unit: str = "s of station time",
+        *,
+        live: bool | None = None,
+        echo: Callable[[str], None] | None = None,
+    ) -> None:
+        self.total = total
+        self._base = 0.0
+        self._bar: Any = None
+        self._lines: ProgressLines | None = None
+        if sys.stderr.isatty() if live is None else live:
+            from rich.console import Console
+            from rich.progress import Progress as RichProgress
+
+            self._bar = RichProgress(console=Console(stderr=True), transient=True)
+            self._task = self._bar.add_task(label, total=total)
+            self._bar.start()
+        else:
+            self._lines = ProgressLines(label, total, unit, echo=echo)
+            self._lines.update(0.0, force=True)
+
+    def segment(self, label: str) -> None:
+        """A new run starts where the runs before it ended (its station time from 0)."""
+        if self._bar is not None:
+            self._bar.update(self._task, description=label)
+        elif self._lines is not None:
+            self._lines.line(f"run {label}")
+
+    def update(self, t: float) -> None:
+        """The current run has reached station time ``t``, s."""
+        if self._bar is not None:
+            self._bar.update(self._task, completed=self._base + t)
+        elif self._lines is not None:
+            self._lines.update(self._base + t)
+
+    def run_ended(self, duration_s: float, stop_reason: str | None = None) -> None:
+        """The current run ended at ``duration_s``; the next segment counts on from its
+        end (in line mode: one line saying so)."""
+        if self._lines is not None:
+            self._lines.line(
+                f"ended at {duration_s:.4g} s of station time"
+                + (f" ({stop_reason})" if stop_reason else "")
+            )
+        self._base += duration_s
+
+    def note(self, text: str) -> None:
+        """A timestamped line (line mode only)."""
+        if self._lines is not None:
+            self._lines.line(text)
+
+    def close(self) -> None:
+        """Take the bar off the terminal (safe twice)."""
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
