@@ -25,7 +25,7 @@ from typing import Any, Protocol
 
 from catchctl.devices.protocol import Station
 from catchctl.devices.safety import GuardedStation, SafetyLimits
-from catchctl.errors import CatchctlError, SafetyStop
+from catchctl.errors import EXIT_INTERRUPTED, CatchctlError, SafetyStop, signal_exit_code
 from catchctl.recording import schemas
 from catchctl.runtime.plans import MOVE, READ, RECORD, STAGE, UNSTAGE, WAIT, Plan
 
@@ -75,6 +75,19 @@ class RunOutcome:
     signal: int | None = None
     error_exit_code: int | None = None
     error: BaseException | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def exit_code(self) -> int:
+        """The command's exit code for this outcome (errors.py): 0 completed, 128 + the
+        signal for SIGTERM/SIGHUP, 130 for Ctrl-C, else the stopping error's (5 a device
+        fault, 6 a safety stop)."""
+        if self.completed:
+            return 0
+        if self.signal is not None:
+            return signal_exit_code(self.signal)
+        if self.interrupted:
+            return EXIT_INTERRUPTED
+        return self.error_exit_code or SafetyStop.exit_code
 
     def raise_error(self) -> None:
         """Raise the exception that stopped the run (nothing when it completed)."""
@@ -252,9 +265,10 @@ def run_plan(
                 raise
             stopped = _stopped(exc)
         plan.close()
-        station.stop()
-        if stopped is not None:
-            run.record_retract()
+        if run.staged:  # the plan did not reach its unstage: it was stopped
+            station.stop()
+            if stopped is not None:
+                run.record_retract()
     finally:
         run.unstage()
     if stopped is None:
