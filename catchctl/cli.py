@@ -18,11 +18,8 @@ import catchctl
 from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.errors import (
-    EXIT_INTERRUPTED,
     CatchctlError,
     DeviceError,
-    SafetyStop,
-    signal_exit_code,
 )
 
 __all__ = ["app", "main", "user_errors"]
@@ -185,13 +182,9 @@ def simulate_cmd(
         reading=reading,
         fingertip=fingertip,
     )
-    table = result.table(every)
-    if as_json:
-        typer.echo(json.dumps(result.to_json(every), indent=2))
-        return
-    typer.echo(result.header())
-    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    typer.echo(result.summary())
+    from catchctl.commands.simulate_output import echo_simulation
+
+    echo_simulation(result, every, as_json)
 
 
 @app.command(
@@ -290,10 +283,9 @@ def press_cmd(
     from catchctl.runtime.press_config import DEFAULT_MATERIAL, PressConfig, check_press_config
 
     if material is None and not as_json:
-        if device == "replay":
-            typer.echo("material: the replayed log's (choose with --material)")
-        else:
-            typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
+        from catchctl.commands.press_output import echo_default_material
+
+        echo_default_material(device, DEFAULT_MATERIAL)
     cfg = PressConfig(
         material=material,
         target_force_n=target_force,
@@ -323,45 +315,11 @@ def press_cmd(
 
     with terminate_like_interrupt():
         result = run_press(cfg)
-    for w in result.warnings:
-        typer.echo(f"catchctl: warning: {w}", err=True)
-    s = result.summary
-    if as_json:
-        typer.echo(json.dumps(s, indent=2, default=float))
-    else:
-        typer.echo(
-            f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
-            f"gains {s['gains']}, θ̂ from {s['theta_source']}"
-        )
-        typer.echo(
-            f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
-            f" {'FTE_true N':>10} {'CDE_true':>8}"
-        )
-        for row in s["samples"]:
-            if not row["available"]:
-                typer.echo(f"{row['t_s']:>6g}   (not reached)")
-                continue
-            true = ""
-            if "fte_true_n" in row:
-                true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
-            typer.echo(
-                f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
-                f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
-            )
-        typer.echo(
-            "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
-            f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
-        )
-        typer.echo(f"log, report and summary: {result.run_dir}")
-    outcome = result.outcome
-    if outcome.stop_reason:
-        typer.echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)
-        if outcome.signal is not None:
-            raise typer.Exit(signal_exit_code(outcome.signal))
-        if outcome.interrupted:
-            raise typer.Exit(EXIT_INTERRUPTED)
-        # a device fault exits 5, a safety stop 6 (errors.py)
-        raise typer.Exit(outcome.error_exit_code or SafetyStop.exit_code)
+    from catchctl.commands.press_output import echo_press
+
+    code = echo_press(result, as_json)
+    if code:
+        raise typer.Exit(code)
 
 
 devices_app = typer.Typer(

@@ -139,6 +139,18 @@ def test_the_open_loop_plan_commands_the_program_at_the_end_of_each_step():
     assert msgs[0] == Msg(STAGE) and msgs[-1] == Msg(UNSTAGE)
 
 
+@pytest.mark.parametrize(("mode", "kind"), [("indent", DepthCommand), ("force", ForceCommand)])
+def test_simulates_plan_ramps_to_the_level_and_holds_it(mode, kind):
+    from catchctl.runtime.simulate import ramp_hold_program
+
+    msgs = messages(open_loop_plan(ramp_hold_program(mode, 2.0, 0.01), 0.03, DT))
+    sent = [m.args[0] for m in _by(msgs, MOVE)]
+    assert all(isinstance(c, kind) for c in sent) and len(sent) == 30
+    values = np.array([c.depth_mm if mode == "indent" else c.force_n for c in sent])
+    assert np.all(np.diff(values) >= 0) and values[0] > 0
+    assert values[9:] == pytest.approx(2.0) and np.all(values[:9] < 2.0)
+
+
 @pytest.mark.parametrize("duration", [0.0, -1.0, float("nan"), float("inf")])
 def test_a_plan_of_no_positive_duration_is_refused_when_it_is_made(duration):
     for make in (

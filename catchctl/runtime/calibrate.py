@@ -1373,6 +1373,55 @@ def _write_log(
             rec.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
 
 
+def _run_excitations(
+    cfg: CalibrateConfig,
+    material: Material,
+    station: Station,
+    want_field: bool,
+    cal_path: Path,
+) -> list[RunData]:
+    """Run ``cfg.runs`` excitation programs in turn on ``station``, each to its own log."""
+    runs: list[RunData] = []
+    kinds = cfg.programs or DEFAULT_SEQUENCE
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"{time.time_ns() % 10**6:06d}"
+    progress = (
+        Progress("calibrate", cfg.runs * cfg.duration_s, unit="s of excitation")
+        if cfg.progress
+        else None
+    )
+    try:
+        for i in range(cfg.runs):
+            kind = kinds[i % len(kinds)]
+            program = make_program(
+                kind, material, cfg.duration_s, cfg.frame_rate_hz, seed=cfg.seed + i
+            )
+            run_id = _new_run_id(material.name, i, kind, stamp)
+            runs.append(
+                _record_run(
+                    cfg,
+                    material,
+                    station,
+                    program,
+                    run_id,
+                    "field" if want_field else "face",
+                    progress,
+                )
+            )
+    except KeyboardInterrupt as exc:
+        # the station has retracted and the run's log is closed (run_excitation,
+        # RunRecorder); say what is left, as the summary of an interrupted calibrate
+        exc.add_note(
+            f"calibrate interrupted during run {len(runs) + 1} of {cfg.runs}: the station "
+            f"retracted; {len(runs)} complete run log(s) and the interrupted one's (closed) "
+            f"are in {cfg.out}; no calibration file written ({cal_path} is unchanged)"
+        )
+        raise
+    finally:
+        if progress is not None:
+            progress.close()
+    return runs
+
+
 def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     """Run ``calibrate`` end to end (module docstring).
 
@@ -1433,44 +1482,8 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
                     f"uses {device.grid.describe()}; stacking needs one grid"
                 )
         station = guarded(device, material)
-        kinds = cfg.programs or DEFAULT_SEQUENCE
-        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"{time.time_ns() % 10**6:06d}"
-        progress = (
-            Progress("calibrate", cfg.runs * cfg.duration_s, unit="s of excitation")
-            if cfg.progress
-            else None
-        )
         t0 = time.perf_counter()
-        try:
-            for i in range(cfg.runs):
-                kind = kinds[i % len(kinds)]
-                program = make_program(
-                    kind, material, cfg.duration_s, cfg.frame_rate_hz, seed=cfg.seed + i
-                )
-                run_id = _new_run_id(material.name, i, kind, stamp)
-                runs.append(
-                    _record_run(
-                        cfg,
-                        material,
-                        station,
-                        program,
-                        run_id,
-                        "field" if want_field else "face",
-                        progress,
-                    )
-                )
-        except KeyboardInterrupt as exc:
-            # the station has retracted and the run's log is closed (run_excitation,
-            # RunRecorder); say what is left, as the summary of an interrupted calibrate
-            exc.add_note(
-                f"calibrate interrupted during run {len(runs) + 1} of {cfg.runs}: the station "
-                f"retracted; {len(runs)} complete run log(s) and the interrupted one's (closed) "
-                f"are in {cfg.out}; no calibration file written ({cal_path} is unchanged)"
-            )
-            raise
-        finally:
-            if progress is not None:
-                progress.close()
+        runs.extend(_run_excitations(cfg, material, station, want_field, cal_path))
         timings["runs_s"] = time.perf_counter() - t0
     runs.extend(replays)
     t0 = time.perf_counter()

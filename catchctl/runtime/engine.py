@@ -205,6 +205,22 @@ class _Execution:
             self.station.stop()
             self.station.unstage()
 
+    def end(self, stopped: _Stopped | None) -> RunOutcome:
+        """The outcome, told to the log, the progress and the subscribers."""
+        if stopped is None:
+            outcome = RunOutcome(True, None, False, self.t)
+        else:
+            outcome = RunOutcome(
+                False, stopped.reason, duration_s=self.t, error=stopped.error, **stopped.fields
+            )
+            if self.recorder is not None:
+                _write_stop(self.recorder, outcome)
+        if self.progress is not None:
+            self.progress.run_ended(outcome.duration_s, outcome.stop_reason)
+        for fn in self.hooks("end"):
+            fn(outcome)
+        return outcome
+
     def record_retract(self) -> None:
         """Record the frames of the retract after a stop; never raise from here."""
         station, on_frame = self.station, self.hooks("frame")
@@ -271,19 +287,7 @@ def run_plan(
                 run.record_retract()
     finally:
         run.unstage()
-    if stopped is None:
-        outcome = RunOutcome(True, None, False, run.t)
-    else:
-        outcome = RunOutcome(
-            False, stopped.reason, duration_s=run.t, error=stopped.error, **stopped.fields
-        )
-        if recorder is not None:
-            _write_stop(recorder, outcome)
-    if progress is not None:
-        progress.run_ended(outcome.duration_s, outcome.stop_reason)
-    for fn in run.hooks("end"):
-        fn(outcome)
-    return outcome
+    return run.end(stopped)
 
 
 def _stopped(exc: BaseException) -> _Stopped:

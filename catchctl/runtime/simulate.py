@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +24,7 @@ from catchctl.runtime.progress import Progress
 from catchctl.sensing.presets import load_fingertip
 from catchctl.units import UNITS
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["SimulationResult", "ramp_hold_program", "simulate"]
 
 
 @dataclass
@@ -52,35 +52,6 @@ class SimulationResult:
         except ValueError:
             return None
 
-    def summary(self) -> str:
-        """Peak, relaxed value and the fitted SLS beside the material's stated values."""
-        fit = self.fit()
-        if fit is None:
-            return "# the hold is too short to fit a relaxation"
-        mech = self.material.mechanics
-        if self.mode == "indent":
-            stated = (
-                f" (stated: τ = {mech.relaxation_time_s:.3g} s, E∞/E0 = {mech.relaxed_ratio:.3g})"
-                if mech is not None
-                else ""
-            )
-            return (
-                f"# held depth: peak {fit.peak:.4g} N, end {fit.end:.4g} N; SLS fit: relaxation "
-                f"time {fit.tau_s:.3g} s, E∞/E0 {fit.ratio:.3g}{stated}; reading "
-                f"{self.material.reading}"
-            )
-        stated = (
-            f" (stated: {mech.relaxation_time_s / mech.relaxed_ratio:.3g} s, "
-            f"{mech.relaxed_ratio:.3g})"
-            if mech is not None
-            else ""
-        )
-        return (
-            f"# held force: depth {fit.peak:.4g} mm after the ramp, {fit.end:.4g} mm at the end; "
-            f"SLS fit: retardation time {fit.tau_s:.3g} s, instantaneous/final compliance "
-            f"{1 / fit.ratio:.3g}{stated}; reading {self.material.reading}"
-        )
-
     def table(self, every_s: float) -> pd.DataFrame:
         """Frames decimated to one row every ``every_s`` seconds."""
         if not math.isfinite(every_s) or every_s <= 0:
@@ -90,16 +61,6 @@ class SimulationResult:
         marks = np.arange(0.0, times[-1] + 1e-9, every_s)
         rows = np.unique(np.searchsorted(times, marks - 1e-9))
         return df.iloc[rows[rows < len(df)]].reset_index(drop=True)
-
-    def header(self) -> str:
-        """One line saying what ran."""
-        unit = "mm" if self.mode == "indent" else "N"
-        return (
-            f"# {self.material.name}: open-loop ramp-and-hold, {self.mode} {self.level:g} {unit}, "
-            f"template {self.template}, fingertip {self.fingertip}; force_n from the taxels, "
-            "hull_area_mm2 = convex hull of the activated taxels, subtaxel_area_mm2 = sub-taxel "
-            "estimate, true_* = the plant's truth (mm, N, s)"
-        )
 
     def to_json(self, every_s: float) -> dict[str, object]:
         """The decimated table and the setup as plain data."""
@@ -114,6 +75,47 @@ class SimulationResult:
             "units": UNITS,
             "rows": self.table(every_s).to_dict(orient="records"),
         }
+
+
+def ramp_hold_program(
+    mode: str, level: float, ramp_s: float
+) -> Callable[[float], DepthCommand | ForceCommand]:
+    """The open-loop program of ``simulate``: a depth (``indent``) or a force (``force``)
+    ramped to ``level`` in ``ramp_s`` and held."""
+
+    def program(t: float) -> DepthCommand | ForceCommand:
+        value = ramp_hold(t, level, ramp_s)
+        return DepthCommand(value) if mode == "indent" else ForceCommand(value)
+
+    return program
+
+
+def _mode_and_level(
+    mat: Material, indent_mm: float | None, force_n: float | None
+) -> tuple[str, float]:
+    """``("indent", depth)`` or ``("force", force)``, within the material's safe range."""
+    if indent_mm is not None:
+        check_float(
+            "--indent-mm",
+            indent_mm,
+            0.0,
+            mat.limits.max_depth_mm,
+            lo_open=True,
+            unit="mm",
+            why=f"the safe depth of {mat.name}",
+        )
+        return "indent", indent_mm
+    assert force_n is not None
+    check_float(
+        "--force-n",
+        force_n,
+        0.0,
+        mat.limits.max_force_n,
+        lo_open=True,
+        unit="N",
+        why=f"the maximum force of {mat.name}",
+    )
+    return "force", force_n
 
 
 def simulate(
@@ -151,42 +153,18 @@ def simulate(
     tip = None if fingertip is None else load_fingertip(fingertip)
     if tip is not None and noise_n is not None:
         tip = tip.with_noise(noise_n)
-    if indent_mm is not None:
-        check_float(
-            "--indent-mm",
-            indent_mm,
-            0.0,
-            mat.limits.max_depth_mm,
-            lo_open=True,
-            unit="mm",
-            why=f"the safe depth of {mat.name}",
-        )
-        mode, level = "indent", indent_mm
-    else:
-        assert force_n is not None
-        check_float(
-            "--force-n",
-            force_n,
-            0.0,
-            mat.limits.max_force_n,
-            lo_open=True,
-            unit="N",
-            why=f"the maximum force of {mat.name}",
-        )
-        mode, level = "force", force_n
+    mode, level = _mode_and_level(mat, indent_mm, force_n)
     shape = parse_template(template)
     station = SimulatedStation(
         mat,
         SimulatorConfig(template=shape, seed=seed, noise_n=noise_n or 0.0, fingertip=tip),
     )
 
-    def program(t: float) -> DepthCommand | ForceCommand:
-        value = ramp_hold(t, level, ramp_s)
-        return DepthCommand(value) if mode == "indent" else ForceCommand(value)
-
     bar = Progress(f"simulate {mat.name}", duration_s) if progress else None
     try:
-        run = run_open_loop(station, program, duration_s, progress=bar)
+        run = run_open_loop(
+            station, ramp_hold_program(mode, level, ramp_s), duration_s, progress=bar
+        )
     finally:
         if bar is not None:
             bar.close()

@@ -1,0 +1,87 @@
+"""What ``catchctl press`` prints: every line it writes to the terminal, and its exit code.
+
+The run itself (catchctl/runtime/press.py) prints nothing; the command hands its result
+here. Warnings and the stop go to stderr, the summary (a table or JSON) to stdout.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Any
+
+import typer
+
+__all__ = ["echo_default_material", "echo_press", "summary_lines"]
+
+
+def echo_default_material(device: str, default: str) -> None:
+    """Say which material a press without ``--material`` presses."""
+    if device == "replay":
+        typer.echo("material: the replayed log's (choose with --material)")
+    else:
+        typer.echo(f"material: {default} (default; choose with --material)")
+
+
+def _sample_lines(samples: list[dict[str, Any]]) -> list[str]:
+    """The table of FTE and CDE at the sample times (and against the plant's truth)."""
+    lines = [
+        f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
+        f" {'FTE_true N':>10} {'CDE_true':>8}"
+    ]
+    for row in samples:
+        if not row["available"]:
+            lines.append(f"{row['t_s']:>6g}   (not reached)")
+            continue
+        true = ""
+        if "fte_true_n" in row:
+            true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
+        lines.append(
+            f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
+            f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
+        )
+    return lines
+
+
+def summary_lines(summary: dict[str, Any], run_dir: Any) -> list[str]:
+    """The summary as the terminal shows it."""
+    s = summary
+    return [
+        f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
+        f"gains {s['gains']}, θ̂ from {s['theta_source']}",
+        *_sample_lines(s["samples"]),
+        "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
+        f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}",
+        f"log, report and summary: {run_dir}",
+    ]
+
+
+def echo_press(result: Any, as_json: bool, echo: Callable[..., None] = typer.echo) -> int:
+    """Print a press's warnings, summary and stop; return the command's exit code.
+
+    Parameters
+    ----------
+    result : PressResult
+        What :func:`~catchctl.runtime.press.run_press` returned.
+    as_json : bool
+        The summary as JSON instead of the table.
+    echo : callable
+        ``echo(text, err=False)``.
+
+    Returns
+    -------
+    int
+        0 for a completed press, else the outcome's (errors.py: 130, 143, 129 for an
+        interrupt, 5 a device fault, 6 a safety stop).
+    """
+    for w in result.warnings:
+        echo(f"catchctl: warning: {w}", err=True)
+    if as_json:
+        echo(json.dumps(result.summary, indent=2, default=float))
+    else:
+        for line in summary_lines(result.summary, result.run_dir):
+            echo(line)
+    outcome = result.outcome
+    if outcome.stop_reason:
+        echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)
+    return outcome.exit_code
