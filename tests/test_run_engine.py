@@ -13,6 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from catchctl.core.progress import Progress
 from catchctl.devices.protocol import DepthCommand, ForceCommand
 from catchctl.devices.safety import GuardedStation, SafetyLimits
 from catchctl.errors import DeviceError, InputError, SafetyStop, Terminated
@@ -30,7 +31,6 @@ from catchctl.runtime.plans import (
     open_loop_plan,
     press_plan,
 )
-from catchctl.runtime.progress import Progress
 
 DT = 1e-3
 

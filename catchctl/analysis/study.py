@@ -209,18 +209,11 @@ def collect(
     logs = find_logs(paths)
     if not progress or not logs:
         return read_runs(logs, times, workers=workers)
-    from rich.console import Console
-    from rich.progress import Progress
+    from catchctl.core.progress import Progress
 
     # refreshed by hand: a refresh thread would rule out forking the reader processes
-    with Progress(console=Console(stderr=True), transient=True, auto_refresh=False) as bar:
-        task = bar.add_task("reading run logs", total=len(logs))
-
-        def advance(_: object) -> None:
-            bar.advance(task)
-            bar.refresh()
-
-        results = read_runs(logs, times, workers=workers, on_result=advance)
+    with Progress("reading run logs", len(logs), live=True, auto_refresh=False) as bar:
+        results = read_runs(logs, times, workers=workers, on_result=lambda _: bar.advance())
     return results
 
 

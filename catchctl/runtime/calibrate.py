@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 import catchctl
+from catchctl.core.progress import Progress
 from catchctl.devices.protocol import (
     SensorFrame,
     Station,
@@ -101,7 +102,6 @@ from catchctl.runtime.open_loop import CONTROL_DT_S
 from catchctl.runtime.outputs import check_output_dir
 from catchctl.runtime.plans import excitation_plan
 from catchctl.runtime.plausible import check_material
-from catchctl.runtime.progress import Progress
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded
 from catchctl.sensing.sensor_model import SensorModel

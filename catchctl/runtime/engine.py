@@ -104,7 +104,7 @@ class FrameList:
 
 
 class ProgressSink(Protocol):
-    """What the engine advances (:class:`~catchctl.runtime.progress.Progress`)."""
+    """What the engine advances (:class:`~catchctl.core.progress.Progress`)."""
 
     def update(self, t: float) -> None:
         """The run has reached station time ``t``."""
@@ -113,11 +113,10 @@ class ProgressSink(Protocol):
         """The run ended."""
 
 
-class _Stopped(Exception):
-    """How the plan was stopped: the reason, and the outcome's fields."""
+class _Stopped:
+    """How the plan was stopped: the reason, the error, and the outcome's other fields."""
 
     def __init__(self, reason: str, error: BaseException, **fields: Any) -> None:
-        super().__init__(reason)
         self.reason, self.error, self.fields = reason, error, fields
 
 
@@ -172,7 +171,9 @@ class _Execution:
                 if cmd == MOVE:
                     command(msg[1])
                 elif cmd == RECORD:
-                    fns = hooks.get(msg[1]) or self.hooks(msg[1])
+                    fns = hooks.get(msg[1])
+                    if fns is None:
+                        fns = self.hooks(msg[1])
                     if len(msg) == 3:
                         value = msg[2]
                         for fn in fns:

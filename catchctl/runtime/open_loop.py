@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 
 from catchctl.analysis.metrics import hull_area
+from catchctl.core.progress import Progress
 from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, Station
 from catchctl.runtime.engine import FrameList, run_plan
 from catchctl.runtime.plans import open_loop_plan
-from catchctl.runtime.progress import Progress
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 
 __all__ = ["OpenLoopRun", "ramp_hold", "run_open_loop"]

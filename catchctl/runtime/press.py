@@ -25,6 +25,7 @@ from catchctl.control.press_controller import (
     PressTargets,
     force_profile,
 )
+from catchctl.core.progress import Progress
 from catchctl.devices.protocol import SensorFrame, TaxelLayout
 from catchctl.devices.safety import GuardedStation
 from catchctl.errors import InputError, OutputError
@@ -45,7 +46,6 @@ from catchctl.runtime.press_config import (
     PressConfig,
     check_press_config,
 )
-from catchctl.runtime.progress import Progress
 from catchctl.runtime.run_loop import run_press_loop
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import (

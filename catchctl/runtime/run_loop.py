@@ -14,10 +14,10 @@ from collections.abc import Sequence
 from typing import Any, Protocol
 
 from catchctl.control.press_controller import ControlOutput, PressController
+from catchctl.core.progress import ProgressLines, stamp
 from catchctl.devices.protocol import SensorFrame, Station
 from catchctl.runtime.engine import RETRACT_RECORD_S, RunOutcome, run_plan
 from catchctl.runtime.plans import CONTROL_DT_S, press_plan
-from catchctl.runtime.progress import ProgressLines, stamp
 
 __all__ = [
     "RETRACT_RECORD_S",

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from catchctl.analysis.ramp_hold import RampHoldFit, fit_ramp_hold
+from catchctl.core.progress import Progress
 from catchctl.devices.protocol import DepthCommand, ForceCommand
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import InputError
@@ -20,7 +21,6 @@ from catchctl.model.templates import parse_template
 from catchctl.runtime.checks import SEED_MAX, check_float, check_int
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
 from catchctl.runtime.plausible import check_material
-from catchctl.runtime.progress import Progress
 from catchctl.sensing.presets import load_fingertip
 from catchctl.units import UNITS
 

@@ -1,10 +1,11 @@
-"""Progress of a run on stderr: one implementation for press, calibrate and simulate.
+"""Progress on stderr: one implementation for press, calibrate, simulate and analyze.
 
 On a terminal a transient rich bar; anywhere else (a batch log, CI) plain timestamped
 lines, at most one every few seconds of wall time, so the run is seen to advance without
 a live display's control codes. The run engine advances it from station time
-(:func:`~catchctl.runtime.engine.run_plan`); a command that runs several plans in turn
-(calibrate's excitations) starts a segment for each, and the bar counts them all.
+(``catchctl.runtime.engine.run_plan``); a command that runs several plans in turn
+(calibrate's excitations) starts a segment for each, and the bar counts them all;
+analyze counts the logs it has read (:meth:`Progress.advance`).
 """
 
 from __future__ import annotations
@@ -70,6 +71,9 @@ class Progress:
         A rich bar (default: when stderr is a terminal), else lines.
     echo : callable, optional
         Where lines go (default: stderr).
+    auto_refresh : bool
+        The bar redraws itself from a thread; without it, on every update (a refresh
+        thread rules out forking worker processes).
     """
 
     def __init__(
@@ -80,16 +84,21 @@ class Progress:
         *,
         live: bool | None = None,
         echo: Callable[[str], None] | None = None,
+        auto_refresh: bool = True,
     ) -> None:
         self.total = total
         self._base = 0.0
+        self._done = 0.0
+        self._auto_refresh = auto_refresh
         self._bar: Any = None
         self._lines: ProgressLines | None = None
         if sys.stderr.isatty() if live is None else live:
             from rich.console import Console
             from rich.progress import Progress as RichProgress
 
-            self._bar = RichProgress(console=Console(stderr=True), transient=True)
+            self._bar = RichProgress(
+                console=Console(stderr=True), transient=True, auto_refresh=auto_refresh
+            )
             self._task = self._bar.add_task(label, total=total)
             self._bar.start()
         else:
@@ -105,10 +114,17 @@ class Progress:
 
     def update(self, t: float) -> None:
         """The current run has reached station time ``t``, s."""
+        self._done = t
         if self._bar is not None:
             self._bar.update(self._task, completed=self._base + t)
+            if not self._auto_refresh:
+                self._bar.refresh()
         elif self._lines is not None:
             self._lines.update(self._base + t)
+
+    def advance(self, amount: float = 1.0) -> None:
+        """Count ``amount`` more done (a log read, ...)."""
+        self.update(self._done + amount)
 
     def run_ended(self, duration_s: float, stop_reason: str | None = None) -> None:
         """The current run ended at ``duration_s``; the next segment counts on from its
