@@ -12,12 +12,10 @@ from catchctl.analysis.metrics import hull_area
 from catchctl.core.progress import Progress
 from catchctl.devices.protocol import DepthCommand, ForceCommand, SensorFrame, Station
 from catchctl.runtime.engine import FrameList, run_plan
-from catchctl.runtime.plans import open_loop_plan
+from catchctl.runtime.plans import CONTROL_DT_S, open_loop_plan
 from catchctl.sensing.contact_area import TaxelTriangulation, subtaxel_area
 
-__all__ = ["OpenLoopRun", "ramp_hold", "run_open_loop"]
-
-CONTROL_DT_S = 1e-3
+__all__ = ["CONTROL_DT_S", "OpenLoopRun", "ramp_hold", "run_open_loop"]
 
 
 def ramp_hold(t: float, level: float, ramp_s: float) -> float:
