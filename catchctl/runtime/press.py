@@ -394,15 +394,9 @@ def _material_for(cfg: PressConfig) -> Material:
     return material
 
 
-def _prepare(cfg: PressConfig) -> _Press:
-    """Check everything and build the controller and the guarded station; nothing moves."""
-    tip = check_press_config(cfg)
-    material = _material_for(cfg)
-    gains = parse_gains(cfg.gains)
-    template = parse_template(cfg.template)
-    theta, theta_source, warnings, layer = _theta_for(cfg, material)
-    if cfg.calibration is not None and cfg.theta_override is None:
-        check_theta(theta, f"{cfg.calibration}", prefix="[theta] ")
+def _target_profile(cfg: PressConfig, material: Material) -> tuple[float, Any, float]:
+    """The nominal target force, its profile over time and the profile's peak, N; a
+    target above the material's maximum force is refused."""
     if cfg.target_force_n is not None:
         check_float(
             "--target-force",
@@ -417,6 +411,19 @@ def _prepare(cfg: PressConfig) -> _Press:
     profile = force_profile(cfg.profile, target)
     peak = _profile_peak(profile, cfg.duration_s)
     _check_force_limit(peak, material.limits.max_force_n, material.name)
+    return target, profile, peak
+
+
+def _prepare(cfg: PressConfig) -> _Press:
+    """Check everything and build the controller and the guarded station; nothing moves."""
+    tip = check_press_config(cfg)
+    material = _material_for(cfg)
+    gains = parse_gains(cfg.gains)
+    template = parse_template(cfg.template)
+    theta, theta_source, warnings, layer = _theta_for(cfg, material)
+    if cfg.calibration is not None and cfg.theta_override is None:
+        check_theta(theta, f"{cfg.calibration}", prefix="[theta] ")
+    target, profile, peak = _target_profile(cfg, material)
     targets = PressTargets(profile, target, material.limits.max_depth_mm)
     controller = _controller(material, theta, theta_source, template, gains, targets, layer)
     device = make_station(
@@ -449,9 +456,18 @@ def _prepare(cfg: PressConfig) -> _Press:
     # the field observer steps at the station's frame period, not an assumed 60 Hz
     controller.use_frame_period(1.0 / device.info.frame_rate_hz)
     return _Press(
-        material, tip, theta, theta_source, warnings, gains, template, target, controller,
-        device, station,
-    )  # fmt: skip
+        material=material,
+        tip=tip,
+        theta=theta,
+        theta_source=theta_source,
+        warnings=warnings,
+        gains=gains,
+        template=template,
+        target=target,
+        controller=controller,
+        device=device,
+        station=station,
+    )
 
 
 def _metadata(cfg: PressConfig, p: _Press, run_id: str) -> dict[str, Any]:
