@@ -456,3 +456,43 @@ def test_an_excitation_stopped_by_the_guard_closes_its_log_with_the_reason(tmp_p
     assert log.stop_reason.startswith("safety stop: force command")
     frames = log.frame_arrays()
     assert frames["t"][-1] > 0.1 + 0.2  # the retract was recorded (1 N is reached at 0.1 s)
+
+
+@pytest.mark.parametrize("rate_hz", [30.0, 100.0])
+def test_the_observers_clock_keeps_the_stations_at_its_frame_rate(rate_hz):
+    """The controller is told the station's frame period before the run: over a press
+    the field observer advances exactly as far as the station's frames do (at the
+    assumed 60 Hz it would run 100/60 too fast at 100 Hz)."""
+    from catchctl.control.gains import AdmittanceGains
+    from catchctl.control.press_controller import PressController, PressTargets, force_profile
+    from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
+    from catchctl.materials import load_catalogue
+    from catchctl.model.templates import SphereTip
+    from catchctl.runtime.run_loop import run_press_loop
+    from catchctl.runtime.stations import guarded
+
+    foam = load_catalogue().get("nano-foam")
+    station = guarded(SimulatedStation(foam, SimulatorConfig(frame_rate_hz=rate_hz)), foam)
+    ctl = PressController(
+        foam.sample.grid(),
+        foam.theta,
+        SphereTip(),
+        AdmittanceGains(0.2, 0.5),
+        PressTargets(force_profile("step", 8.0), 8.0, foam.limits.max_depth_mm),
+        contact_layer_mm=foam.contact_layer_mm,
+    )
+    ctl.use_frame_period(1.0 / station.info.frame_rate_hz)
+    fed, take = [], ctl.on_frame
+
+    def on_frame(t, force, depth):
+        fed.append(t)
+        take(t, force, depth)
+
+    ctl.on_frame = on_frame
+    out = run_press_loop(station, ctl, 1.0)
+    assert out.completed and ctl.frame_period_s == pytest.approx(1.0 / rate_hz)
+    assert len(fed) == pytest.approx(rate_hz, abs=1)
+    period = 1.0 / rate_hz
+    # the observer steps once on the first frame, then once per frame period
+    observer_time = ctl.observer._copy.t
+    assert observer_time == pytest.approx(fed[-1] - fed[0] + period, abs=0.5 * period)
