@@ -13,6 +13,10 @@ Run from the repository root::
    real-time factor ``17 s / wall``; and the same without the plant (the simulator's share
    measured by timing its ``wait_until``).
 
+3. The run loop's own cost per 1 kHz step (the engine and the press plan, with press's
+   subscribers and a 100 Hz log) on a station and a controller that cost nothing: what
+   a change to the loop adds or saves, apart from the plant and the controller.
+
 Numerical libraries run on one thread; the process is pinned to one core where allowed.
 """
 
@@ -82,6 +86,65 @@ def control_step(n_steps: int = 5000) -> dict[str, float]:
     }
 
 
+class _NullStation:
+    """A station that costs nothing: a frame every 17th read (60 Hz at 1 kHz)."""
+
+    def __init__(self) -> None:
+        from types import SimpleNamespace
+
+        self.clock, self.reads = 0.0, 0
+        self._frame = SimpleNamespace(t=0.0, resultant_force=1.0, ee_depth=0.5)
+
+    def stage(self) -> None: ...
+
+    def unstage(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def now(self) -> float:
+        return self.clock
+
+    def wait_until(self, t: float) -> None:
+        self.clock = t
+
+    def command(self, cmd: object) -> None: ...
+
+    def read_frame(self) -> object:
+        self.reads += 1
+        return self._frame if self.reads % 17 == 0 else None
+
+
+def loop_overhead(rounds: int = 20, duration_s: float = 3.0) -> dict[str, float]:
+    """µs per 1 kHz step of the run loop itself (engine and press plan, as press runs
+    them: two subscribers, the log at 100 Hz), on a station and controller that cost
+    nothing; the minimum over ``rounds``."""
+    from types import SimpleNamespace
+
+    from catchctl.runtime.run_loop import run_press_loop
+
+    out = SimpleNamespace(t=0.0, command_depth_mm=0.0)
+    controller = SimpleNamespace(
+        reset=lambda: None, on_frame=lambda t, f, d: None, step=lambda t: out
+    )
+    log = SimpleNamespace(write_frame=lambda frame: None)
+    controls: list[object] = []
+    writer = SimpleNamespace(on_control=lambda o: None)
+    trace = SimpleNamespace(on_frame=lambda f: None, on_control=controls.append)
+    subscribers = [writer, trace]
+    times = []
+    gc.disable()
+    try:
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            run_press_loop(
+                _NullStation(), controller, duration_s, subscribers, record_every=10, recorder=log
+            )
+            times.append((time.perf_counter() - t0) / (duration_s * 1000) * 1e6)
+    finally:
+        gc.enable()
+    return {"run_loop_overhead_per_step_us": min(times)}
+
+
 def press_end_to_end(repeats: int) -> dict[str, float]:
     """Wall time of the default 17 s press, with logging, report and summary."""
     from catchctl.devices.simulator import SimulatedStation
@@ -123,9 +186,10 @@ def main() -> None:
     args = parser.parse_args()
     _pin()
     step = control_step()
+    loop = loop_overhead()
     e2e = press_end_to_end(args.repeats)
     print("| quantity | value |\n|---|---|")
-    for k, v in {**step, **e2e}.items():
+    for k, v in {**step, **loop, **e2e}.items():
         if isinstance(v, list):
             v = ", ".join(f"{x:.2f}" for x in v)
             print(f"| {k} | {v} |")
