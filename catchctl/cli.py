@@ -20,11 +20,8 @@ from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.commands.options import config_command, config_from_cli, flag
 from catchctl.core.defaults import DEFAULT_MATERIAL
 from catchctl.errors import (
-    EXIT_INTERRUPTED,
     CatchctlError,
     DeviceError,
-    SafetyStop,
-    signal_exit_code,
 )
 from catchctl.runtime.config_checks import check_ranges
 from catchctl.runtime.devices_config import DevicesCheckConfig
@@ -134,14 +131,9 @@ def _simulate(values: dict[str, Any], as_json: bool) -> None:
     from catchctl.runtime.simulate import simulate
 
     result = simulate(**cfg.simulate_kwargs())
-    every = cfg.every_s
-    table = result.table(every)
-    if as_json:
-        typer.echo(json.dumps(result.to_json(every), indent=2))
-        return
-    typer.echo(result.header())
-    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    typer.echo(result.summary())
+    from catchctl.commands.simulate_output import echo_simulation
+
+    echo_simulation(result, cfg.every_s, as_json)
 
 
 simulate_cmd = app.command(
@@ -201,10 +193,9 @@ def _press(values: dict[str, Any], as_json: bool) -> None:
     from catchctl.runtime.press_config import check_press_config
 
     if values["material"] is None and not as_json:
-        if values["device"] == "replay":
-            typer.echo("material: the replayed log's (choose with --material)")
-        else:
-            typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
+        from catchctl.commands.press_output import echo_default_material
+
+        echo_default_material(values["device"], DEFAULT_MATERIAL)
     cfg = config_from_cli(PressConfig, values, progress=True, command_line=tuple(sys.argv))
     # the checks that need no numerics come before the numerics are imported (~0.5 s),
     # so that bad options are answered at once; run_press repeats them (it is also
@@ -215,22 +206,11 @@ def _press(values: dict[str, Any], as_json: bool) -> None:
 
     with terminate_like_interrupt():
         result = run_press(cfg)
-    for w in result.warnings:
-        typer.echo(f"catchctl: warning: {w}", err=True)
-    s = result.summary
-    if as_json:
-        typer.echo(json.dumps(s, indent=2, default=float))
-    else:
-        _echo_press(s, result.run_dir)
-    outcome = result.outcome
-    if outcome.stop_reason:
-        typer.echo(f"catchctl: run stopped: {outcome.stop_reason}", err=True)
-        if outcome.signal is not None:
-            raise typer.Exit(signal_exit_code(outcome.signal))
-        if outcome.interrupted:
-            raise typer.Exit(EXIT_INTERRUPTED)
-        # a device fault exits 5, a safety stop 6 (errors.py)
-        raise typer.Exit(outcome.error_exit_code or SafetyStop.exit_code)
+    from catchctl.commands.press_output import echo_press
+
+    code = echo_press(result, as_json)
+    if code:
+        raise typer.Exit(code)
 
 
 press_cmd = app.command(

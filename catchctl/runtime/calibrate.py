@@ -23,7 +23,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,13 +31,14 @@ from typing import Any
 import numpy as np
 
 import catchctl
-from catchctl.core.commands import ForceCommand
 from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.core.files import atomic_write_bytes
 from catchctl.core.frames import SensorFrame
 from catchctl.core.layouts import TaxelLayout
 from catchctl.core.names import CHANNELS, PARAM_NAMES
+from catchctl.core.progress import Progress
 from catchctl.devices.protocol import Station
+from catchctl.devices.safety import GuardedStation
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import (
     CalibrationError,
@@ -97,8 +98,9 @@ from catchctl.runtime.calibration_file import (
     keep_previous,
     write_calibration,
 )
+from catchctl.runtime.engine import FrameList, close_log, run_plan
+from catchctl.runtime.plans import excitation_plan
 from catchctl.runtime.plausible import check_material
-from catchctl.runtime.run_loop import ProgressLines
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded
 from catchctl.sensing.sensor_model import SensorModel
@@ -427,90 +429,41 @@ def run_excitation(
     station: Station,
     program: ExcitationProgram,
     recorder: RunRecorder | None = None,
-    progress: Callable[[float], None] | None = None,
+    progress: Progress | None = None,
     control_dt_s: float = CONTROL_DT_S,
 ) -> list[SensorFrame]:
     """Run a force program on ``station`` at ``1/control_dt_s`` Hz; return its frames.
 
-    Every frame and every command goes to ``recorder``. The station is staged here and
-    always stopped and unstaged; a :class:`~catchctl.errors.SafetyStop` (force or depth
-    beyond the limits) propagates after that.
+    The plan is :func:`~catchctl.runtime.plans.excitation_plan`, run by the engine like
+    every run: every frame and every command goes to ``recorder``, whose log is closed
+    with how the run ended; the station is always stopped and unstaged. A
+    :class:`~catchctl.errors.SafetyStop` (force or depth beyond the limits), a device
+    fault or an interrupt propagates after that.
     """
     steps = round(program.duration_s / control_dt_s)
     forces = np.asarray(program.force(np.arange(1, steps + 1) * control_dt_s))
     frames: list[SensorFrame] = []
-
-    def take() -> None:
-        frame = station.read_frame()
-        if frame is not None:
-            frames.append(frame)
-            if recorder is not None:
-                recorder.write_frame(frame)
-
-    station.stage()
-    try:
-        for k in range(steps):
-            take()
-            t = k * control_dt_s
-            cmd = ForceCommand(float(forces[k]))
-            station.command(cmd)
-            if recorder is not None:
-                recorder.write_command(t, cmd)
-            station.wait_until((k + 1) * control_dt_s)
-            if progress is not None and k % 50 == 0:
-                progress(t)
-        take()
-    finally:
-        station.stop()
-        station.unstage()
+    subscribers: list[Any] = [FrameList(frames)]
+    if recorder is not None:
+        subscribers.append(_CommandLog(recorder))
+    outcome = run_plan(
+        excitation_plan(forces, control_dt_s),
+        station,
+        subscribers=subscribers,
+        recorder=recorder,
+        progress=progress,
+    )
+    if recorder is not None:
+        close_log(recorder, outcome)
+    outcome.raise_error()
     return frames
 
 
-class _Progress:
-    """Progress on stderr: a rich bar on a terminal, else timestamped lines (when asked)."""
+class _CommandLog:
+    """Writes every force command to the run's log."""
 
-    def __init__(self, enabled: bool, total: float) -> None:
-        import sys
-
-        self._bar = None
-        self._lines: ProgressLines | None = None
-        self._done = 0.0
-        if enabled and sys.stderr.isatty():
-            from rich.console import Console
-            from rich.progress import Progress
-
-            self._bar = Progress(console=Console(stderr=True), transient=True)
-            self._task = self._bar.add_task("calibrate", total=total)
-            self._bar.start()
-        elif enabled:
-            self._lines = ProgressLines("calibrate", total, unit="s of excitation")
-
-    def run(self, label: str) -> Callable[[float], None] | None:
-        base = self._done
-        if self._lines is not None:
-            lines = self._lines
-            lines.line(f"run {label}")
-            return lambda t: lines.update(base + t)
-        if self._bar is None:
-            return None
-        self._bar.update(self._task, description=label)
-
-        def update(t: float) -> None:
-            self._bar.update(self._task, completed=base + t)  # type: ignore[union-attr]
-
-        return update
-
-    def finish_run(self, duration: float) -> None:
-        self._done += duration
-
-    def note(self, text: str) -> None:
-        """A timestamped line (line mode only)."""
-        if self._lines is not None:
-            self._lines.line(text)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
+    def __init__(self, recorder: RunRecorder) -> None:
+        self.on_command = recorder.write_command
 
 
 def _record_run(
@@ -520,12 +473,13 @@ def _record_run(
     program: ExcitationProgram,
     run_id: str,
     channel: str,
-    progress: _Progress,
+    progress: Progress | None,
 ) -> RunData:
     run_dir = Path(cfg.out) / run_id
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "run.mcap"
     info = station.info
+    limits = station.limits if isinstance(station, GuardedStation) else material.limits
     meta = {
         "kind": "calibration",
         "run_id": run_id,
@@ -538,15 +492,17 @@ def _record_run(
         "true_theta": info.metadata.get("true_theta"),
         "true_contact_layer_mm": info.metadata.get("contact_layer_mm"),
         "duration_s": program.duration_s,
+        # the limits the guard enforces (the material's, or a stricter rig's)
         "limits": {
-            "max_force_n": material.limits.max_force_n,
-            "max_depth_mm": material.limits.max_depth_mm,
+            "max_force_n": limits.max_force_n,
+            "max_depth_mm": limits.max_depth_mm,
         },
         "command_line": list(cfg.command_line),
     }
+    if progress is not None:
+        progress.segment(run_id)
     with RunRecorder(path, meta, station=info) as rec:
-        frames = run_excitation(station, program, rec, progress.run(f"{run_id}"))
-    progress.finish_run(program.duration_s)
+        frames = run_excitation(station, program, rec, progress)
     return RunData(
         run_id=run_id,
         path=path,
@@ -1259,6 +1215,55 @@ def _write_log(
             rec.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
 
 
+def _run_excitations(
+    cfg: CalibrateConfig,
+    material: Material,
+    station: Station,
+    want_field: bool,
+    cal_path: Path,
+) -> list[RunData]:
+    """Run ``cfg.runs`` excitation programs in turn on ``station``, each to its own log."""
+    runs: list[RunData] = []
+    kinds = cfg.programs or DEFAULT_SEQUENCE
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"{time.time_ns() % 10**6:06d}"
+    progress = (
+        Progress("calibrate", cfg.runs * cfg.duration_s, unit="s of excitation")
+        if cfg.progress
+        else None
+    )
+    try:
+        for i in range(cfg.runs):
+            kind = kinds[i % len(kinds)]
+            program = make_program(
+                kind, material, cfg.duration_s, cfg.frame_rate_hz, seed=cfg.seed + i
+            )
+            run_id = _new_run_id(material.name, i, kind, stamp)
+            runs.append(
+                _record_run(
+                    cfg,
+                    material,
+                    station,
+                    program,
+                    run_id,
+                    "field" if want_field else "face",
+                    progress,
+                )
+            )
+    except KeyboardInterrupt as exc:
+        # the station has retracted and the run's log is closed (run_excitation,
+        # RunRecorder); say what is left, as the summary of an interrupted calibrate
+        exc.add_note(
+            f"calibrate interrupted during run {len(runs) + 1} of {cfg.runs}: the station "
+            f"retracted; {len(runs)} complete run log(s) and the interrupted one's (closed) "
+            f"are in {cfg.out}; no calibration file written ({cal_path} is unchanged)"
+        )
+        raise
+    finally:
+        if progress is not None:
+            progress.close()
+    return runs
+
+
 def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     """Run ``calibrate`` end to end (module docstring).
 
@@ -1319,39 +1324,8 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
                     f"uses {device.grid.describe()}; stacking needs one grid"
                 )
         station = guarded(device, material)
-        kinds = cfg.programs or DEFAULT_SEQUENCE
-        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + f"{time.time_ns() % 10**6:06d}"
-        progress = _Progress(cfg.progress, cfg.runs * cfg.duration_s)
         t0 = time.perf_counter()
-        try:
-            for i in range(cfg.runs):
-                kind = kinds[i % len(kinds)]
-                program = make_program(
-                    kind, material, cfg.duration_s, cfg.frame_rate_hz, seed=cfg.seed + i
-                )
-                run_id = _new_run_id(material.name, i, kind, stamp)
-                runs.append(
-                    _record_run(
-                        cfg,
-                        material,
-                        station,
-                        program,
-                        run_id,
-                        "field" if want_field else "face",
-                        progress,
-                    )
-                )
-        except KeyboardInterrupt as exc:
-            # the station has retracted and the run's log is closed (run_excitation,
-            # RunRecorder); say what is left, as the summary of an interrupted calibrate
-            exc.add_note(
-                f"calibrate interrupted during run {len(runs) + 1} of {cfg.runs}: the station "
-                f"retracted; {len(runs)} complete run log(s) and the interrupted one's (closed) "
-                f"are in {cfg.out}; no calibration file written ({cal_path} is unchanged)"
-            )
-            raise
-        finally:
-            progress.close()
+        runs.extend(_run_excitations(cfg, material, station, want_field, cal_path))
         timings["runs_s"] = time.perf_counter() - t0
     runs.extend(replays)
     t0 = time.perf_counter()
