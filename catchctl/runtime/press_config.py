@@ -35,6 +35,7 @@ __all__ = [
     "DEFAULT_MATERIAL",
     "MAX_DURATION_S",
     "MAX_NOISE_N",
+    "PROTOCOL_NOISE_N",
     "SAMPLE_TIMES_S",
     "PressConfig",
     "check_press_config",
