@@ -84,7 +84,9 @@ def test_a_new_press_field_is_an_option_a_range_check_and_a_protocol_key() -> No
         check.table("press", {"dwell_s": 90}, fields)
 
 
-def test_a_new_press_field_reaches_the_batch_worker(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_new_press_field_reaches_the_batch_worker(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     monkeypatch.setattr(tasks, "PressConfig", DwellPressConfig)
     params = {k: f.default for k, f in protocol_fields(DwellPressConfig).items()}
     params.update(device="sim", calibration="library", dwell_s=1.5, sample_times_s=[1.0, 2.0])
@@ -97,12 +99,12 @@ def test_a_new_press_field_reaches_the_batch_worker(monkeypatch: pytest.MonkeyPa
         "seed": 7,
         "params": params,
         "files": {"material_files": [], "station": None, "replay_from": None},
-        "out": "/tmp/batch",
+        "out": str(tmp_path),
     }
     data = json.loads(json.dumps(tasks.with_config(spec)["config"]))
     cfg = from_data(DwellPressConfig, data)
     assert cfg == tasks.press_config(spec)
-    assert (cfg.dwell_s, cfg.sample_times_s, cfg.out) == (1.5, (1.0, 2.0), Path("/tmp/batch"))
+    assert (cfg.dwell_s, cfg.sample_times_s, cfg.out) == (1.5, (1.0, 2.0), tmp_path)
 
 
 @pytest.mark.parametrize("cls", CONFIGS)
