@@ -35,12 +35,13 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
 
 from catchctl.errors import InputError
+from catchctl.model import kernels
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale
 from catchctl.model.material import Theta
@@ -113,37 +114,14 @@ class _Factorisations:
         return entry
 
 
-_PAGE = 4096  # bytes
-# Where, modulo a page, the spectral state's step arrays start (bytes): the three state
-# arrays the steps cycle through, the scratch array, then −c1·inv, −c2·inv and w (only
-# ever read). A new state is written from the last one, the scratch array and −c1·inv;
-# the scratch array from the oldest state, −c2·inv and w. With these offsets every
-# output starts at least 1 kB (modulo a page) past each of its inputs.
-_STATE_OFFSETS = (0, 1024, 2048)
-_SCRATCH_OFFSET = 3072
-_INPUT_OFFSETS = (2560, 1536, 512)
+class _Kernel(NamedTuple):
+    """What the compiled step needs of one scheme ``c`` (see :mod:`catchctl.model.kernels`)."""
 
-
-def _arrays_at(shape: tuple[int, ...], offsets: tuple[int, ...]) -> list[np.ndarray]:
-    """Empty float arrays of ``shape``, the ``k``-th starting ``offsets[k]`` bytes into a page.
-
-    A step is a handful of passes ``out = f(in, …)`` over state-sized arrays, and where
-    malloc happens to put them can make a pass up to three times slower (one product over
-    the default grid's 4332 coefficients, this project's machine, 2026-12-16): an output
-    that does not start on a 64-byte cache line (malloc aligns to 16 bytes) splits every
-    AVX-512 store, 2.1–3.3 µs instead of 0.9–1.4 µs; an output starting 0–1 kB past an
-    input modulo a page makes the input's loads wait for the stores before them ("4K
-    aliasing"), 1.4–1.9 µs instead of 0.9 µs. Placed like this, the held sphere's step
-    took 51–55 µs instead of 57–59 µs and the force patch's 24–26 µs instead of 28–33 µs
-    (interleaved in one benchmark run, three runs).
-    """
-    size = int(np.prod(shape))
-    stride = -(-size * 8 // _PAGE) * _PAGE + _PAGE  # whole pages, plus room to shift
-    raw = np.empty((len(offsets) * stride + _PAGE) // 8)
-    page = -raw.ctypes.data % _PAGE  # the first page boundary in raw, bytes
-    return [
-        raw[(page + k * stride + off) // 8 :][:size].reshape(shape) for k, off in enumerate(offsets)
-    ]
+    inv: np.ndarray
+    fops: np.ndarray
+    scal: np.ndarray
+    flags: np.ndarray
+    lw: np.ndarray
 
 
 class _SpectralState:
@@ -153,9 +131,9 @@ class _SpectralState:
     face term ``ρ e_f e_fᵀ`` that is rank one per lateral mode, so it is applied as a
     Sherman–Morrison correction of the face coefficient. Only the face layer is ever
     transformed; the full field is rebuilt only when it is read. Face arrays handed in
-    and out (sources, the new face) are in *face space*, here the lateral modes: the
-    layer's history lives there too, so a step transforms only the contact traction in
-    and the free face out.
+    and out are in *face space*, here the lateral modes: the layer's history lives there
+    too. A step is one call of a compiled kernel (:mod:`catchctl.model.kernels`), which
+    writes the new state over the one two steps back.
     """
 
     def __init__(
@@ -169,17 +147,33 @@ class _SpectralState:
         self.basis = SpectralBasis(grid)
         self._theta, self._dt, self._robin, self._layer = theta, dt, robin, layer
         self._ops: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] = {}
-        self._steps: dict[Coefficients, tuple] = {}
+        self._steps: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._green: dict[float, _Factorisations] = {}
+        # packed factors of contact sets, on the current reach: the kernel is handed the
+        # two a step most likely needs (the last step's set, and the one before)
+        self._packed: OrderedDict[tuple[float, bytes], np.ndarray] = OrderedDict()
+        self._recent: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._field_cache: tuple[int, np.ndarray] | None = None
-        self._flat = (grid.nx, -1)
-        # The state cycles through three fixed arrays (the new one goes into the array the
-        # step before last let go of) and a step's temporaries into one scratch array, so
-        # a step allocates nothing state-sized and every pass over the state runs at the
-        # placement _arrays_at chose.
-        *self._cycle, self._scratch = _arrays_at(grid.shape, (*_STATE_OFFSETS, _SCRATCH_OFFSET))
-        self.a, self.a_prev, self._spare = self._cycle
+        self._shape = grid.shape
+        nm = grid.ny * grid.nz
+        self._ring = np.zeros((2, grid.nx, nm))
+        self._now = 0
+        self.s_y = np.ascontiguousarray(self.basis.s_y)
+        # the kernels read S_z's columns as its rows: DST-I is symmetric, exactly as built
+        self.s_z = np.ascontiguousarray(self.basis.s_z)
+        if not np.array_equal(self.s_z, self.s_z.T):  # pragma: no cover - dst_matrix is
+            raise AssertionError("the lateral transform must be symmetric")
+        self.dvec = np.stack([self.basis.face_row, self.basis.face_column])
+        self.work = np.zeros((kernels.WORK_ROWS, nm))
+        # the scheme whose free face work[0] holds (the last step's kernel left it there)
+        self.free_for: Coefficients | None = None
+        self._no_factor = np.zeros(1)
         self.version = 0
+
+    @property
+    def a(self) -> np.ndarray:
+        """The coefficients now, ``grid.shape`` (a view: later steps overwrite it)."""
+        return self._ring[self._now].reshape(self._shape)
 
     def _operator(self, c0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """``(inv, w, g, gain, ρ)`` of the step with coefficient ``c0``.
@@ -200,22 +194,17 @@ class _SpectralState:
             op = self._ops[c0] = (inv, w, g, gain, rho)
         return op
 
-    def _stepper(self, c: Coefficients) -> tuple:
-        """``(−c1·inv, −c2·inv or None, w, g, gain, ρ)`` of the step ``c``.
+    def stepper(self, c0: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(inv, fops, ρ)`` of the step with coefficient ``c0`` in the kernels' layout.
 
-        The history's two weights are folded into the inverse once per scheme, so the
-        free step is two products and a sum over the state instead of four passes.
+        ``inv`` is ``(nx, ny·nz)``; ``fops`` stacks ``g`` and the layer's gain.
         """
-        st = self._steps.get(c)
+        st = self._steps.get(c0)
         if st is None:
-            c0, c1, c2 = c
-            inv, w, g, gain, rho = self._operator(c0)
-            p1, p2, w_at = _arrays_at(inv.shape, _INPUT_OFFSETS)
-            np.multiply(inv, -c1, out=p1)
-            np.multiply(inv, -c2, out=p2)
-            w_at[...] = w
-            st = self._steps[c] = (p1, p2 if c2 else None, w_at, g, gain, rho)
-        return st
+            inv, _, g, gain, _ = self._operator(c0)
+            fops = np.stack([g, gain]).reshape(2, -1)
+            st = self._steps[c0] = (inv.reshape(inv.shape[0], -1), fops)
+        return (*st, self._operator(c0)[4])
 
     def factorisations(self, c0: float) -> _Factorisations:
         fac = self._green.get(c0)
@@ -225,6 +214,35 @@ class _SpectralState:
             s2 = np.kron(b.s_y, b.s_z)
             fac = self._green[c0] = _Factorisations((s2 * (g * gain).ravel()[None, :]) @ s2)
         return fac
+
+    def factors(self, c0: float) -> tuple[np.ndarray, np.ndarray]:
+        """The two packed factors the contact kernel last used for ``c0``."""
+        pair = self._recent.get(c0)
+        if pair is None:
+            pair = self._recent[c0] = (self._no_factor, self._no_factor)
+        return pair
+
+    def fetch_factor(self, c0: float, active: np.ndarray, reach: np.ndarray) -> None:
+        """Put the factor of ``active`` first among :meth:`factors` (from the LRU caches)."""
+        key = (c0, np.packbits(active).tobytes())
+        packed = self._packed.get(key)
+        if packed is None:
+            idx, inverse, columns = self.factorisations(c0).blocks(active)
+            rows = columns.T[:, reach]
+            packed = kernels.pack_factor(np.searchsorted(reach, idx), inverse, rows)
+            self._packed[key] = packed
+            if len(self._packed) > _CACHE_SIZE:
+                self._packed.popitem(last=False)
+        else:
+            self._packed.move_to_end(key)
+        first, _ = self.factors(c0)
+        if packed is not first:
+            self._recent[c0] = (packed, first)
+
+    def new_reach(self) -> None:
+        """The tip's reach changed: the packed factors (on the old reach) are void."""
+        self._packed.clear()
+        self._recent.clear()
 
     def face_in(self, values: np.ndarray) -> np.ndarray:
         """A face array ``(ny, nz)`` in face space (its lateral modes)."""
@@ -238,64 +256,22 @@ class _SpectralState:
         self.restore((self.basis.forward(phi), self.basis.forward(phi_prev)))
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        # copies: the state's own arrays are overwritten by later steps
-        return self.a.copy(), self.a_prev.copy()
+        # copies: the ring's slots are overwritten by later steps
+        return self._ring[self._now].copy(), self._ring[1 - self._now].copy()
 
     def restore(self, saved: tuple[np.ndarray, np.ndarray]) -> None:
-        self.a, self.a_prev, self._spare = self._cycle
-        self.a[...], self.a_prev[...] = saved
+        a, a_prev = saved
+        self._now = 0
+        self._ring[0] = a.reshape(self._ring.shape[1:])
+        self._ring[1] = a_prev.reshape(self._ring.shape[1:])
+        self.free_for = None
         self.version += 1
 
-    def prepare(
-        self, c: Coefficients, src: np.ndarray, need_face: bool = True
-    ) -> tuple[object, np.ndarray | None]:
-        """The free step (no contact traction) with the face source ``src`` (face space).
-
-        Returns a token for :meth:`finish` and the free step's face, ``(ny, nz)`` (None
-        unless ``need_face``).
-        """
-        p1, p2, _, g, gain, _ = self._stepper(c)
-        # the new state goes into the spare array (a prepare without a commit, a step
-        # that failed, leaves the state as it was)
-        base = np.multiply(self.a, p1, out=self._spare)
-        if p2 is not None:
-            base += np.multiply(self.a_prev, p2, out=self._scratch)
-        face_modes = None
-        if need_face or self._layer:
-            face_modes = (self.basis.face_row @ base.reshape(self._flat)).reshape(src.shape)
-        token = (c, base, src, face_modes)
-        if not need_face:
-            return token, None
-        # with the layer's face term the face value is (face(base) + g·src) / (1 + ρ g)
-        free = face_modes + g * src
-        if self._layer:
-            free *= gain
-        return token, self.basis.lateral(free)
-
-    def finish(
-        self, token: object, extra: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """The step's state once the contact traction's face source ``extra`` is known.
-
-        Returns the state and, with a layer, its face in face space (the layer's next
-        force needs it; without a layer None).
-        """
-        c, base, src, face_modes = token  # type: ignore[misc]
-        _, _, w, g, gain, rho = self._stepper(c)
-        total = src if extra is None else src + self.basis.lateral(extra)
-        # base is the spare array, this step's alone until commit: update it in place
-        if not self._layer:
-            base += np.multiply(w, total, out=self._scratch)
-            return base, None
-        face_new = face_modes + g * total
-        face_new *= gain
-        # the layer's face term acts on the new face value: base + w·(source − ρ·face)
-        base += np.multiply(w, total - rho * face_new, out=self._scratch)
-        return base, face_new
-
-    def commit(self, state: np.ndarray) -> None:
-        # state is the spare array prepare filled; the oldest becomes the next spare
-        self._spare, self.a_prev, self.a = self.a_prev, self.a, state
+    def commit(self, c: Coefficients) -> None:
+        """The kernel of scheme ``c`` wrote the new state over the older slot (and the next
+        free face of ``c`` into ``work[0]``): make it the current one."""
+        self._now = 1 - self._now
+        self.free_for = c
         self.version += 1
 
     def field(self) -> np.ndarray:
@@ -305,6 +281,12 @@ class _SpectralState:
 
     def face(self) -> np.ndarray:
         return self.basis.face(self.a)
+
+    def depth_sum(self, weights: np.ndarray) -> np.ndarray:
+        """``Σ_i weights_i φ(x_i, ·)`` on the face, ``(ny, nz)``, without rebuilding φ."""
+        row = np.asarray(weights, dtype=float) @ self.basis.v
+        modes = row @ self._ring[self._now]
+        return self.basis.lateral(modes.reshape(self._shape[1:]))
 
 
 class _FieldState:
@@ -400,6 +382,7 @@ class _LayerHistory:
     def __init__(self, face_shape: tuple[int, int]) -> None:
         self._buf = np.zeros((2, 2, *face_shape))
         self._rows = self._buf.reshape(4, -1)
+        self.flat = self._buf.reshape(2, 2, -1)  # the compiled step's view
         self._now = 0
 
     def reset(self, face_now: np.ndarray, face_prev: np.ndarray) -> None:
@@ -427,6 +410,15 @@ class _LayerHistory:
         if history is not None:
             slot[1] += history
         self._now = new
+
+    @property
+    def slot(self) -> int:
+        """The buffer's slot of the last step."""
+        return self._now
+
+    def flip(self) -> None:
+        """The compiled step wrote the new pair into the other slot: make it the last."""
+        self._now = 1 - self._now
 
     def now(self) -> np.ndarray:
         """``(U, t_L)`` of the last step, a copy ``(2, ny, nz)``."""
@@ -506,11 +498,19 @@ class ViscoelasticPlant:
         self._zero_src = self._state.face_in(np.zeros(grid.mask.shape))
         self._zero_src.flags.writeable = False
         self._face_y, self._face_z = grid.face_coordinates()
-        self._gap_cache: tuple[object, np.ndarray] | None = None
+        self._gap_cache: tuple[Template, tuple[float, float], np.ndarray] | None = None
         self._reach_cache = np.zeros(grid.n_face, dtype=bool)
         self._full_mask = bool(grid.mask.all())
         self._zero_face = np.zeros(grid.mask.shape)
         self._zero_face.flags.writeable = False
+        self._spectral = isinstance(self._state, _SpectralState)
+        self._kernels: dict[Coefficients, _Kernel] = {}
+        nm = grid.mask.size
+        # the compiled step's stand-ins for what a reading does not have
+        self._no_layer = np.zeros((2, 2, nm))
+        self._reach = np.zeros(0, dtype=np.int64)
+        self._reach_rows = np.zeros(0, dtype=np.int64)
+        self._s_yr = np.zeros((0, grid.ny))
         self.reset()
 
     # -- state -----------------------------------------------------------------------
@@ -746,6 +746,34 @@ class ViscoelasticPlant:
             self._layer.load(layer)
         self._state.restore((a, self._state.snapshot()[1]))
 
+    def _kernel(self, c: Coefficients) -> _Kernel:
+        """The compiled step's constants of the scheme ``c`` (once per scheme)."""
+        kn = self._kernels.get(c)
+        if kn is None:
+            assert isinstance(self._state, _SpectralState)
+            kappa, a_l, weights, t1, t2 = self._step_constants(c)
+            inv, fops, rho = self._state.stepper(c[0])
+            layer = self._layer is not None
+            lw = np.zeros((2, 2, 4)) if weights is None else np.stack(weights)
+            flags = np.array([c[2] != 0, layer, weights is not None], dtype=np.int64)
+            scal = np.array([kappa, a_l, rho, t1, t2, c[1], c[2]])
+            kn = self._kernels[c] = _Kernel(inv, fops, scal, flags, lw)
+        return kn
+
+    def _layer_args(self) -> tuple[np.ndarray, int]:
+        if self._layer is None:
+            return self._no_layer, 0
+        return self._layer.flat, self._layer.slot
+
+    def _spectral_done(self, c: Coefficients, q: np.ndarray, active: np.ndarray) -> None:
+        """Book a step the compiled kernel took: its traction ``q`` (flat) and contact."""
+        self._state.commit(c)  # type: ignore[arg-type]
+        if self._layer is not None:
+            self._layer.flip()
+        self._traction_prev, self.traction = self.traction, q.reshape(self.grid.mask.shape)
+        self._active = active
+        self._steps += 1
+
     def step_traction(self, traction: np.ndarray | float) -> None:
         """Advance one step with the face traction ``traction`` at the new time (force in).
 
@@ -760,28 +788,49 @@ class ViscoelasticPlant:
         if not self._full_mask:
             q = np.where(self.grid.mask, q, 0.0)
         q_last = self.traction
-        full = self._full_mask
+        one_step = self._source_step if self._spectral else self._source_step_field
 
-        def one_step(c: Coefficients, w: float) -> None:
-            q_now = q if w == 1.0 else q_last + w * (q - q_last)
-            k = self._step_constants(c)
-            src, layer_history = self._source_and_history(k, q_now)
-            token, _ = self._state.prepare(c, src, need_face=False)
-            self._active = (q_now.ravel() if full else q_now[self.grid.mask]) > 0
-            state, face = self._state.finish(token, None)
-            self._advance(state, q_now, k, face, layer_history)
+        def step(c: Coefficients, w: float) -> None:
+            one_step(c, q if w == 1.0 else q_last + w * (q - q_last))
 
         # a force program restarts only after a reset: the identification's excitation
         # programs are smooth, and a restart on every bend of a fast multisine would
-        # trade BDF2's error for the extrapolated step's on most steps
-        level = float(q.sum())
-        plan = self._plan(level, corners=False)
+        # trade BDF2's error for the extrapolated step's on most steps (so the plan does
+        # not look at the level)
+        plan = self._plan(0.0, corners=False)
         if plan is None:
-            self._extrapolated(one_step, midpoint=self._history, unilateral=False)
+            self._extrapolated(step, midpoint=self._history, unilateral=False)
+            level = float(q.sum())
         else:
-            one_step(plan, 1.0)
+            level = one_step(plan, q)
             self._history = True
         self._remember(level)
+
+    def _source_step(self, c: Coefficients, q: np.ndarray) -> float:
+        """One force-in step of the spectral state (one kernel call); returns ``Σ q``."""
+        st = self._state
+        assert isinstance(st, _SpectralState)
+        kn = self._kernel(c)
+        layer, slot = self._layer_args()
+        flat = q.reshape(-1)
+        active = np.empty(flat.size, dtype=bool)
+        level = kernels.spectral_source_step(
+            st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal, kn.flags,
+            layer, slot, kn.lw, self.traction.reshape(-1), self._traction_prev.reshape(-1),
+            flat, active, st.work, st.free_for == c,
+        )  # fmt: skip
+        self._spectral_done(c, flat, active)
+        return level
+
+    def _source_step_field(self, c: Coefficients, q: np.ndarray) -> float:
+        """One force-in step of the sparse field state; returns ``Σ q``."""
+        k = self._step_constants(c)
+        src, layer_history = self._source_and_history(k, q)
+        token, _ = self._state.prepare(c, src, need_face=False)  # type: ignore[union-attr]
+        self._active = q[self.grid.mask] > 0
+        state, face = self._state.finish(token, None)  # type: ignore[union-attr]
+        self._advance(state, q, k, face, layer_history)
+        return float(q.sum())
 
     def step_indent(
         self, depth_mm: float, template: Template, centre_yz: tuple[float, float] = (0.0, 0.0)
@@ -797,31 +846,70 @@ class ViscoelasticPlant:
         centre_yz : tuple of float
             Lateral position of the template's lowest point, mm.
         """
+        depth_mm = float(depth_mm)
         gap = self._gap(template, centre_yz)
-        depth_last = self._inputs[-1] if self._inputs else float(depth_mm)
-        iterations = [0]
-
-        def one_step(c: Coefficients, w: float) -> None:
-            depth = float(depth_mm) if w == 1.0 else depth_last + w * (depth_mm - depth_last)
-            iterations[0] += self._contact_step(c, depth - gap, depth)
-
-        plan = self._plan(float(depth_mm))
-        if plan is None:
-            self._extrapolated(one_step, midpoint=self._history, unilateral=True)
-            self._active = self.traction[self.grid.mask] > 0
-        else:
-            one_step(plan, 1.0)
+        plan = self._plan(depth_mm)
+        one_step = self._contact_step if self._spectral else self._contact_step_field
+        if plan is not None:
+            iterations = one_step(plan, gap, depth_mm)
             self._history = True
-        self._remember(float(depth_mm))
-        return ContactResult(self._active, iterations[0])
+        else:
+            depth_last = self._inputs[-1] if self._inputs else depth_mm
+            count = [0]
 
-    def _contact_step(self, c: Coefficients, target: np.ndarray, depth_mm: float) -> int:
-        """One step of the unilateral contact problem; returns the active-set iterations."""
+            def step(c: Coefficients, w: float) -> None:
+                depth = depth_mm if w == 1.0 else depth_last + w * (depth_mm - depth_last)
+                count[0] += one_step(c, gap, depth)
+
+            self._extrapolated(step, midpoint=self._history, unilateral=True)
+            self._active = self.traction[self.grid.mask] > 0
+            iterations = count[0]
+        self._remember(depth_mm)
+        return ContactResult(self._active, iterations)
+
+    def _contact_step(self, c: Coefficients, gap: np.ndarray, depth_mm: float) -> int:
+        """One step of the unilateral contact problem on the spectral state (compiled).
+
+        Returns the active-set iterations. The kernel asks for the factor of a contact
+        set it has not got; the factors stay in :class:`_Factorisations`' cache.
+        """
+        st = self._state
+        assert isinstance(st, _SpectralState)
+        kn = self._kernel(c)
+        layer, slot = self._layer_args()
+        active = self._active & self._reach_cache
+        q = np.empty(active.size)
+        have_free = st.free_for == c
+        resume = 0
+        while True:
+            fac_a, fac_b = st.factors(c[0])
+            r = kernels.spectral_contact_step(
+                st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal,
+                kn.flags, layer, slot, kn.lw, self.traction.reshape(-1),
+                self._traction_prev.reshape(-1), gap, depth_mm, self._reach,
+                self._reach_rows, self._s_yr, active, fac_a, fac_b, q, st.work, have_free,
+                resume,
+            )  # fmt: skip
+            if r >= 0:
+                break
+            if r == kernels.DIVERGED:  # pragma: no cover - PDAS converges
+                raise RuntimeError("contact active set did not converge")
+            st.fetch_factor(c[0], active, self._reach)
+            resume = -r
+        self._spectral_done(c, q, active)
+        return r
+
+    def _contact_step_field(self, c: Coefficients, gap: np.ndarray, depth_mm: float) -> int:
+        """One step of the unilateral contact problem on the field state.
+
+        Returns the active-set iterations.
+        """
         grid = self.grid
+        target = depth_mm - gap
         k = self._step_constants(c)
         kappa = k[0]
         src, layer_history = self._source_and_history(k, None)
-        token, free_face_2d = self._state.prepare(c, src)
+        token, free_face_2d = self._state.prepare(c, src)  # type: ignore[union-attr]
         free_face = free_face_2d.ravel() if self._full_mask else free_face_2d[grid.mask]
         # target is −inf where the tip cannot reach, so "face < limit" is False there
         limit = target - 1e-12 * max(1.0, abs(depth_mm))
@@ -854,16 +942,27 @@ class ViscoelasticPlant:
                 else:
                     q_field = np.zeros(grid.mask.shape)
                     q_field[grid.mask] = q
-        state, face = self._state.finish(token, None if q_field is None else kappa * q_field)
+        state, face = self._state.finish(  # type: ignore[union-attr]
+            token, None if q_field is None else kappa * q_field
+        )
         self._active = active
         traction = self._zero_face if q_field is None else q_field
         self._advance(state, traction, k, face, layer_history)
         return iterations
 
     def _gap(self, template: Template, centre_yz: tuple[float, float]) -> np.ndarray:
-        key = (template, centre_yz)
-        if self._gap_cache is None or self._gap_cache[0] != key:
-            g = template.gap(self._face_y - centre_yz[0], self._face_z - centre_yz[1])
-            self._gap_cache = (key, g[self.grid.mask])
-            self._reach_cache = np.isfinite(self._gap_cache[1])
-        return self._gap_cache[1]
+        """The template's gap on the face nodes (flat, mask order), cached per placement."""
+        cache = self._gap_cache
+        if cache is not None and (cache[0] is template or cache[0] == template):
+            if cache[1] == centre_yz:
+                return cache[2]
+        g = template.gap(self._face_y - centre_yz[0], self._face_z - centre_yz[1])
+        gap = np.ascontiguousarray(g[self.grid.mask], dtype=float)
+        self._gap_cache = (template, centre_yz, gap)
+        self._reach_cache = np.isfinite(gap)
+        self._reach = np.flatnonzero(self._reach_cache).astype(np.int64)
+        self._reach_rows = np.unique(self._reach // self.grid.nz).astype(np.int64)
+        if isinstance(self._state, _SpectralState):
+            self._s_yr = np.ascontiguousarray(self._state.basis.s_y[self._reach_rows])
+            self._state.new_reach()
+        return gap
