@@ -15,7 +15,7 @@ import sys
 import types
 from pathlib import Path
 
-__all__ = ["BASELINE", "BaselineError", "load_module"]
+__all__ = ["BASELINE", "BaselineError", "baseline_modules", "load_module"]
 
 BASELINE = "e78ad5d"
 """main before issue 14's numerics (2026-12-16)."""
@@ -66,3 +66,26 @@ def load_module(rev: str, path: str, replace: dict[str, types.ModuleType] | None
             else:
                 sys.modules[k] = v
     return module
+
+
+def baseline_modules(rev: str = BASELINE) -> dict[str, types.ModuleType]:
+    """The plant and the control modules at ``rev``, wired to each other.
+
+    Returns ``{"plant", "field_observer", "planner", "press_controller"}``; the old
+    controller runs on the old observer and planner, which run on the old plant.
+    """
+    plant = load_module(rev, "catchctl/model/plant.py")
+    uses_plant = {"catchctl.model.plant": plant}
+    observer = load_module(rev, "catchctl/control/field_observer.py", uses_plant)
+    planner = load_module(rev, "catchctl/control/planner.py", uses_plant)
+    controller = load_module(
+        rev,
+        "catchctl/control/press_controller.py",
+        {"catchctl.control.field_observer": observer, "catchctl.control.planner": planner},
+    )
+    return {
+        "plant": plant,
+        "field_observer": observer,
+        "planner": planner,
+        "press_controller": controller,
+    }

@@ -74,6 +74,14 @@ class FieldObserver:
         """Estimated field φ̂, ``grid.shape``, mm."""
         return self._copy.phi
 
+    def depth_sum(self, weights: np.ndarray) -> np.ndarray:
+        """``Σ_i weights_i φ̂(x_i, ·)``, ``(ny, nz)``: a depth quadrature of the estimate.
+
+        The same as ``weights @ phi`` over the depth axis, without rebuilding the field
+        (the inner loop's kernel integral, paper eq. 3dpdeerror2, needs only this).
+        """
+        return self._copy.depth_sum(weights)
+
     @property
     def resultant_force(self) -> float:
         """The copy's predicted resultant force, N."""

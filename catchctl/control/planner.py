@@ -28,7 +28,37 @@ from catchctl.model.material import FREE_FACE_LAG, Theta
 from catchctl.model.plant import ViscoelasticPlant
 from catchctl.model.templates import Template
 
-__all__ = ["HeldForcePlan", "PlannedReference", "QuasiStaticPlanner"]
+__all__ = ["HeldForcePlan", "PlannedReference", "QuasiStaticPlanner", "interp"]
+
+
+def interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """``numpy.interp`` of one number on tables held as lists (~10× faster per call).
+
+    The same arithmetic as numpy's: ``xp`` non-decreasing, ``x`` outside it clamps to
+    the end values, on a repeated ``xp`` the last of the repeats is taken, an exact node
+    returns its ``fp``, otherwise ``slope·(x − xp[j]) + fp[j]``.
+
+    Parameters
+    ----------
+    x : float
+        Where to interpolate.
+    xp, fp : list of float
+        The table (``xp`` non-decreasing, at least one entry).
+
+    Returns
+    -------
+    float
+        The interpolated value.
+    """
+    if x > xp[-1]:
+        return fp[-1]
+    if x < xp[0]:
+        return fp[0]
+    j = bisect.bisect_right(xp, x) - 1
+    if j >= len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
 
 
 @dataclass(frozen=True)
@@ -149,6 +179,11 @@ class QuasiStaticPlanner:
         self._fields = np.array(fields)
         self._tractions = np.array(tractions)
         self._contacts = np.array(contacts)
+        # the tables as lists and the contact sets as 0/1 rows: a control step then reads
+        # scalars only (docs/benchmarks.md, "Speed")
+        self._force_list = self.forces.tolist()
+        self._contact_rows = self._contacts.reshape(len(depths), -1).astype(float)
+        self.contact_sizes: list[int] = self._contacts.reshape(len(depths), -1).sum(1).tolist()
 
     @property
     def max_force_n(self) -> float:
@@ -165,7 +200,7 @@ class QuasiStaticPlanner:
         Beyond the table the deepest depth is returned: the planner never plans past the
         safe depth (:meth:`reachable` tells).
         """
-        return float(np.interp(max(force_n, 0.0), self.forces, self.depths))
+        return interp(max(force_n, 0.0), self._force_list, self._depth_list)
 
     def bracket(self, depth_mm: float) -> tuple[int, float]:
         """Table interval ``k`` and weight ``w`` of ``depth_mm`` (``(1−w)·[k] + w·[k+1]``)."""
@@ -176,7 +211,20 @@ class QuasiStaticPlanner:
 
     def contact_at(self, k: int, w: float) -> np.ndarray:
         """Contact set of the nearer table depth, ``(ny, nz)``."""
-        return self._contacts[k + 1] if w > 0.5 else self._contacts[k]
+        return self._contacts[self.contact_index(k, w)]
+
+    @staticmethod
+    def contact_index(k: int, w: float) -> int:
+        """The table row whose contact set :meth:`contact_at` returns."""
+        return k + 1 if w > 0.5 else k
+
+    def contact_sums(self, values: np.ndarray) -> np.ndarray:
+        """``Σ`` of a face array ``(ny, nz)`` over each table depth's contact set, ``(levels,)``.
+
+        ``values`` may carry leading axes (``(..., ny, nz)`` gives ``(..., levels)``).
+        """
+        v = np.asarray(values, dtype=float)
+        return v.reshape(*v.shape[:-2], -1) @ self._contact_rows.T
 
     def project(self, weights: np.ndarray) -> np.ndarray:
         """``Σ_depth weights · φ_k`` for every table field: shape ``(levels, ny, nz)``.
@@ -241,6 +289,8 @@ class HeldForcePlan:
         self.dt = float(dt)
         instant = planner.instant_forces
         relaxed = planner.forces
+        self._instant, self._relaxed = instant.tolist(), relaxed.tolist()
+        self._depths = planner.depths.tolist()
         # the ratio where the forces are still tiny: the first loaded table row
         loaded = np.flatnonzero(instant > 0)
         self._r0 = float(relaxed[loaded[0]] / instant[loaded[0]]) if loaded.size else 1.0
@@ -253,13 +303,13 @@ class HeldForcePlan:
     def depth(self, y: float) -> float:
         """Depth whose instantaneous force is ``y``, mm."""
         assert self.planner.instant_forces is not None
-        return float(np.interp(max(y, 0.0), self.planner.instant_forces, self.planner.depths))
+        return interp(max(y, 0.0), self._instant, self._depths)
 
     def step(self, force_n: float) -> float:
         """The depth for the target ``force_n`` at the next step, mm."""
         f = max(float(force_n), 0.0)
         y = f + self._lag
-        relaxed = float(np.interp(self.depth(y), self.planner.depths, self.planner.forces))
+        relaxed = interp(self.depth(y), self._depths, self._relaxed)
         r = relaxed / y if y > 0 and relaxed > 0 else self._r0
         self._lag += -math.expm1(-r * self.dt / self.gamma_s) * (f - relaxed) / r
         return self.depth(f + self._lag)

@@ -27,8 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-
-import numpy as np
+from typing import NamedTuple
 
 from catchctl.control.admittance import AdmittanceFilter
 from catchctl.control.backstepping import BoundaryController, RateLimiter
@@ -136,9 +135,9 @@ class PressTargets:
     max_speed_mm_s: float = 20.0
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """One control step, for the log."""
+class ControlOutput(NamedTuple):
+    """One control step, for the log (immutable; a named tuple because a control step
+    builds one every millisecond and a frozen dataclass costs ~1 µs of it)."""
 
     t: float
     target_force_n: float
@@ -212,12 +211,17 @@ class PressController:
         self.observer = FieldObserver(grid, theta, template, frame_period_s, contact_layer_mm)
         self.limiter = RateLimiter(targets.max_speed_mm_s, dt)
         self._cell_area = grid.cell_area
-        # ∫k φ_d for every tabulated reference, and the contact-set sizes: the inner loop
-        # then costs a few face-sized operations per step.
-        self._boundary_of_reference = self.planner.project(self.boundary.gains)
+        # ∫k φ_d for every tabulated reference summed over every tabulated contact set,
+        # and the sets' sizes: a control step then reads scalars only (its boundary value
+        # is a mean over the reference contact, linear in both integrals).
+        boundary_of_reference = self.planner.project(self.boundary.gains)
+        self._reference_sums: list[list[float]] = self.planner.contact_sums(
+            boundary_of_reference
+        ).tolist()
+        self._contact_sizes = self.planner.contact_sizes
         self._measured_force = 0.0
         self._rate_limited = False
-        self._boundary_of_estimate = np.zeros(grid.shape[1:])
+        self._estimate_sums = [0.0] * len(self._contact_sizes)
 
     @property
     def reachable(self) -> bool:
@@ -255,13 +259,15 @@ class PressController:
         self.limiter.reset(0.0)
         self._measured_force = 0.0
         self._rate_limited = False
-        self._boundary_of_estimate = np.zeros(self.grid.shape[1:])
+        self._estimate_sums = [0.0] * len(self._contact_sizes)
 
     def on_frame(self, t: float, resultant_force_n: float, ee_depth_mm: float) -> None:
         """Take a sensor frame: the measured force and the fingertip depth."""
         self._measured_force = float(resultant_force_n)
         self.observer.update(t, ee_depth_mm)
-        self._boundary_of_estimate = self.boundary.control(self.observer.phi)
+        # ∫k φ̂ per face column (the estimate's part of U_e), summed over each contact set
+        boundary_of_estimate = self.observer.depth_sum(self.boundary.gains)
+        self._estimate_sums = self.planner.contact_sums(boundary_of_estimate).tolist()
 
     def step(self, t: float) -> ControlOutput:
         """The depth command for station time ``t`` (one 1 kHz step)."""
@@ -280,16 +286,15 @@ class PressController:
             correction = self.admittance.step(error)
         d_ref = min(max(planned + correction, 0.0), self.targets.max_depth_mm)
         k, w = self.planner.bracket(d_ref)
-        contact = self.planner.contact_at(k, w)
-        n_contact = int(contact.sum())
+        j = self.planner.contact_index(k, w)
+        n_contact = self._contact_sizes[j]
         if n_contact:
             # U_e = ∫k (φ̂ − φ_d); on the reference contact the face is d_ref − g exactly, so
-            # the weighted fit of φ_d(δ) + U_e over the rigid tip is d_ref + mean(U_e).
-            reference = (1 - w) * self._boundary_of_reference[k] + w * (
-                self._boundary_of_reference[k + 1]
-            )
-            u_e = self._boundary_of_estimate - reference
-            boundary = float(u_e[contact].sum()) / n_contact
+            # the weighted fit of φ_d(δ) + U_e over the rigid tip is d_ref + mean(U_e), the
+            # reference's ∫k φ_d interpolated between the table depths k and k + 1.
+            ref = self._reference_sums
+            reference = (1 - w) * ref[k][j] + w * ref[k + 1][j]
+            boundary = (self._estimate_sums[j] - reference) / n_contact
         else:
             boundary = 0.0
         d_cmd = d_ref + boundary

@@ -272,8 +272,8 @@ def spectral_contact_step(
     s_y: np.ndarray, s_z: np.ndarray, scal: np.ndarray, flags: np.ndarray,
     layer: np.ndarray, lnow: int, lw: np.ndarray, trac: np.ndarray, trac_prev: np.ndarray,
     gap: np.ndarray, depth: float, reach: np.ndarray, reach_rows: np.ndarray,
-    s_yr: np.ndarray, active: np.ndarray, fac_a: np.ndarray, fac_b: np.ndarray,
-    q: np.ndarray, work: np.ndarray, have_free: bool, resume: int,
+    s_yr: np.ndarray, last: np.ndarray, active: np.ndarray, fac_a: np.ndarray,
+    fac_b: np.ndarray, q: np.ndarray, work: np.ndarray, have_free: bool, resume: int,
 ) -> int:  # fmt: skip
     """One position-in step: the rigid tip imposes ``φ = depth − gap`` where it touches.
 
@@ -293,10 +293,11 @@ def spectral_contact_step(
     reach, reach_rows, s_yr : ndarray
         Flat indices of the nodes the tip can reach (increasing), the face rows they lie
         in and ``S_y`` on those rows.
+    last : ndarray of bool, shape (nm,)
+        The last step's contact (read when ``resume == 0``).
     active : ndarray of bool, shape (nm,)
-        In: the last step's contact, within reach (``resume == 0``), or the set a factor
-        was asked for (``resume > 0``). Out: this step's contact, or the set the
-        iteration needs a factor for.
+        Out: this step's contact, or the set the iteration needs a factor for (which it
+        reads back when ``resume > 0``).
     fac_a, fac_b : ndarray
         Two packed factors at hand (:func:`pack_factor`).
     q : ndarray, shape (nm,)
@@ -322,6 +323,7 @@ def spectral_contact_step(
     # reach-space arrays (first nr entries of their rows)
     target, limit, q_r = work[_TARGET], work[_LIMIT], work[_D]
     on = np.empty(nr, dtype=np.int64)
+    q_a = np.empty(nr)
     if resume == 0:
         if not have_free:
             free_face(state, now, inv, dvec, scal[5], scal[6], flags[0] != 0, free_m)
@@ -337,10 +339,11 @@ def spectral_contact_step(
             if flags[1]:
                 total[n] *= gain[n]
         _free_on_rows(total, s_yr, reach_rows, s_z, face)
+        active[:] = False
         for r in range(nr):
-            free[r] = face[reach[r]]
             n = reach[r]
-            active[n] = (free[r] < limit[r]) or active[n]
+            free[r] = face[n]
+            active[n] = (free[r] < limit[r]) or last[n]
         iterations = 0
     else:
         iterations = resume - 1
@@ -367,13 +370,19 @@ def spectral_contact_step(
                     fac = fac_b
                 else:
                     return -iterations
+                # q_A = G_AA⁻¹ (target − free)_A / κ as a sum of the inverse's columns
+                # (stored as rows): vector work, the same sums in the same order as the
+                # dot products
                 base = 1 + k
                 for a in range(k):
-                    acc = 0.0
-                    row = base + a * k
-                    for b in range(k):
-                        acc += fac[row + b] * (target[on[b]] - free[on[b]])
-                    q_r[on[a]] = acc / kappa
+                    q_a[a] = 0.0
+                for b in range(k):
+                    gb = target[on[b]] - free[on[b]]
+                    row = base + b * k
+                    for a in range(k):
+                        q_a[a] += fac[row + a] * gb
+                for a in range(k):
+                    q_r[on[a]] = q_a[a] / kappa
                 base += k * k
                 for a in range(k):
                     c = kappa * q_r[on[a]]
@@ -409,14 +418,15 @@ def pack_factor(positions: np.ndarray, inverse: np.ndarray, rows: np.ndarray) ->
     positions : ndarray of int, shape (k,)
         The set's nodes as positions in the reach list, increasing.
     inverse : ndarray, shape (k, k)
-        ``G_AA⁻¹``.
+        ``G_AA⁻¹`` (stored transposed: the kernel sums its columns).
     rows : ndarray, shape (k, n_reach)
         ``G[A, reach]``.
 
     Returns
     -------
     ndarray
-        ``[k, positions…, inverse (row-major)…, rows (row-major)…]``.
+        ``[k, positions…, inverseᵀ (row-major)…, rows (row-major)…]``.
     """
     k = positions.size
-    return np.concatenate([[float(k)], positions.astype(float), inverse.ravel(), rows.ravel()])
+    parts = [[float(k)], positions.astype(float), inverse.T.ravel(), rows.ravel()]
+    return np.concatenate(parts)

@@ -61,6 +61,7 @@ SCHEMES: dict[str, Coefficients] = {
     "static": (0.0, 0.0, 0.0),
 }
 _BE = SCHEMES["backward-euler"]
+_BDF2 = SCHEMES["bdf2"]
 _BE_HALF = (2.0, -2.0, 0.0)  # backward Euler over dt/2, written on the step dt
 
 _CACHE_SIZE = 64
@@ -285,8 +286,9 @@ class _SpectralState:
     def depth_sum(self, weights: np.ndarray) -> np.ndarray:
         """``Σ_i weights_i φ(x_i, ·)`` on the face, ``(ny, nz)``, without rebuilding φ."""
         row = np.asarray(weights, dtype=float) @ self.basis.v
-        modes = row @ self._ring[self._now]
-        return self.basis.lateral(modes.reshape(self._shape[1:]))
+        out = np.empty(self._shape[1:])
+        kernels.lateral(row @ self._ring[self._now], self.s_y, self.s_z, out.reshape(-1))
+        return out
 
 
 class _FieldState:
@@ -508,6 +510,7 @@ class ViscoelasticPlant:
         nm = grid.mask.size
         # the compiled step's stand-ins for what a reading does not have
         self._no_layer = np.zeros((2, 2, nm))
+        self._zero_flat = np.zeros(nm)
         self._reach = np.zeros(0, dtype=np.int64)
         self._reach_rows = np.zeros(0, dtype=np.int64)
         self._s_yr = np.zeros((0, grid.ny))
@@ -542,6 +545,19 @@ class ViscoelasticPlant:
     def phi(self) -> np.ndarray:
         """Compression field, ``grid.shape``, mm (rebuilt on demand; do not modify)."""
         return self._state.field()
+
+    def depth_sum(self, weights: np.ndarray) -> np.ndarray:
+        """``Σ_i weights_i φ(x_i, y, z)`` over the depth nodes, ``(ny, nz)``, mm.
+
+        ``weights @ phi`` along the depth axis; on a rectangle it is taken from the
+        spectral state without rebuilding the field.
+        """
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (self.grid.nx,):
+            raise InputError(f"depth weights must have shape ({self.grid.nx},), got {w.shape}")
+        if isinstance(self._state, _SpectralState):
+            return self._state.depth_sum(w)
+        return np.tensordot(w, self.phi, axes=1)
 
     @property
     def layer_traction(self) -> np.ndarray:
@@ -674,16 +690,16 @@ class ViscoelasticPlant:
             return SCHEMES[self.scheme]
         if not self._history:
             return None
-        x = [*self._inputs, level]
-        if corners and len(x) >= 3:
-            slope_now, slope_before = x[-1] - x[-2], x[-2] - x[-3]
+        x = self._inputs
+        if corners and len(x) >= 2:
+            slope_now, slope_before = level - x[-1], x[-1] - x[-2]
             bend = slope_now - slope_before
-            bend_before = slope_before - (x[-3] - x[-4]) if len(x) >= 4 else 0.0
+            bend_before = slope_before - (x[-2] - x[-3]) if len(x) >= 3 else 0.0
             if abs(bend) > _CORNER * max(abs(slope_now), abs(slope_before)) and abs(
                 bend
             ) > 4.0 * abs(bend_before):
                 return None
-        return SCHEMES["bdf2"]
+        return _BDF2
 
     def _remember(self, level: float) -> None:
         self._inputs = [*self._inputs[-2:], level]
@@ -765,6 +781,13 @@ class ViscoelasticPlant:
             return self._no_layer, 0
         return self._layer.flat, self._layer.slot
 
+    def _history_tractions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last two tractions, flat, for the traction reading's history (the layer's
+        history is its own, so it gets stand-ins)."""
+        if self._layer is not None:
+            return self._zero_flat, self._zero_flat
+        return self.traction.reshape(-1), self._traction_prev.reshape(-1)
+
     def _spectral_done(self, c: Coefficients, q: np.ndarray, active: np.ndarray) -> None:
         """Book a step the compiled kernel took: its traction ``q`` (flat) and contact."""
         self._state.commit(c)  # type: ignore[arg-type]
@@ -814,10 +837,10 @@ class ViscoelasticPlant:
         layer, slot = self._layer_args()
         flat = q.reshape(-1)
         active = np.empty(flat.size, dtype=bool)
+        trac, trac_prev = self._history_tractions()
         level = kernels.spectral_source_step(
             st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal, kn.flags,
-            layer, slot, kn.lw, self.traction.reshape(-1), self._traction_prev.reshape(-1),
-            flat, active, st.work, st.free_for == c,
+            layer, slot, kn.lw, trac, trac_prev, flat, active, st.work, st.free_for == c,
         )  # fmt: skip
         self._spectral_done(c, flat, active)
         return level
@@ -877,18 +900,18 @@ class ViscoelasticPlant:
         assert isinstance(st, _SpectralState)
         kn = self._kernel(c)
         layer, slot = self._layer_args()
-        active = self._active & self._reach_cache
+        active = np.empty(self._active.size, dtype=bool)
         q = np.empty(active.size)
         have_free = st.free_for == c
+        trac, trac_prev = self._history_tractions()
         resume = 0
         while True:
             fac_a, fac_b = st.factors(c[0])
             r = kernels.spectral_contact_step(
                 st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal,
-                kn.flags, layer, slot, kn.lw, self.traction.reshape(-1),
-                self._traction_prev.reshape(-1), gap, depth_mm, self._reach,
-                self._reach_rows, self._s_yr, active, fac_a, fac_b, q, st.work, have_free,
-                resume,
+                kn.flags, layer, slot, kn.lw, trac, trac_prev, gap, depth_mm, self._reach,
+                self._reach_rows, self._s_yr, self._active, active, fac_a, fac_b, q,
+                st.work, have_free, resume,
             )  # fmt: skip
             if r >= 0:
                 break
