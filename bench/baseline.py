@@ -58,7 +58,7 @@ def load_module(rev: str, path: str, replace: dict[str, types.ModuleType] | None
     sys.modules[name] = module  # dataclasses look their module up while the class is built
     try:
         sys.modules.update(replace or {})
-        exec(compile(source, module.__file__, "exec"), module.__dict__)  # noqa: S102
+        exec(compile(source, module.__file__, "exec"), module.__dict__)
     finally:
         for k, v in saved.items():
             if v is None:

@@ -64,6 +64,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
+from baseline import BASELINE, BaselineError, load_module  # noqa: E402
 
 from catchctl.materials.catalogue import load_catalogue  # noqa: E402
 from catchctl.model.grid import Grid  # noqa: E402
@@ -84,8 +85,9 @@ TRACTION_RESULTANT_N = 8.0  # nano-foam's target force, spread as a Gaussian pat
 TRACTION_SIGMA_MM = 4.0
 MODE = (1, 2, 3)  # (n, m, p) of the analytic mode; asymmetric so a swapped axis shows
 T_END = 0.1  # open-loop horizon, s
+CATCHCTL = "catchctl ViscoelasticPlant, BDF2, dt 1 ms"
 DEFAULT_OUT = Path(__file__).resolve().parent / "out" / "plant.json"
-PYPDE_SOLVERS = ("euler", "implicit", "rk45", "bdf-sparse")
+PYPDE_SOLVERS = ("euler", "implicit", "rk45", "rk45-loose", "bdf-sparse")
 PYPDE_OPTIONAL = ("crank-nicolson", "bdf-dense")
 SCIPY_RTOL, SCIPY_ATOL = 1e-6, 1e-9  # tight, so the time error is far below the grid's
 
@@ -202,17 +204,19 @@ def time_each(calls: Sequence[Callable[[], object]]) -> tuple[np.ndarray, list[o
     return out, results
 
 
-# -- grids -------------------------------------------------------------------------------
-def benchmark_grids() -> tuple[Theta, dict[str, Grid]]:
-    """θ of the material and its default grid and the grid 4× finer."""
-    # the plant without a layer (the numbers in docs/benchmarks.md): its θ is the traction
-    # reading's
-    material = load_catalogue(reading="traction").get(MATERIAL)
+# -- grids ------------------------------------------------------------------------------
+READINGS = ("contact-layer", "traction")
+"""The two readings of the catalogue: the default (contact layer) and the face traction."""
+
+
+def benchmark_grids(reading: str) -> tuple[Theta, float | None, dict[str, Grid]]:
+    """θ and contact layer of the material in ``reading``, its default grid and the 4× finer."""
+    material = load_catalogue(reading=reading).get(MATERIAL)
     sample = material.sample
     default = sample.grid()
     # 4× the nodes: lateral spacing 2 mm → 2/√2 mm (19 → 27 nodes a side), depth cells ×2.
     fine = sample.grid(lateral_spacing_mm=2.0 / math.sqrt(2.0), depth_cells=2 * default.nx)
-    return material.theta, {"default": default, "4x finer": fine}
+    return material.theta, material.contact_layer_mm, {"default": default, "4x finer": fine}
 
 
 def grid_label(grid: Grid) -> str:
@@ -238,81 +242,87 @@ def _ramp_depths(n_steps: int) -> np.ndarray:
     return np.resize(cycle, n_steps)
 
 
-def bench_steps(grid: Grid, theta: Theta, n_steps: int, warmup: int) -> list[dict[str, Any]]:
-    """Per-step timings of the three driving modes on ``grid``."""
+def _interleaved(
+    plants: dict[str, Any], step: Callable[[Any, int], object], n_steps: int
+) -> dict[str, tuple[np.ndarray, list[object]]]:
+    """Time ``step(plant, k)`` for every plant, taking turns step by step (same load)."""
+    times = {name: np.empty(n_steps) for name in plants}
+    results: dict[str, list[object]] = {name: [None] * n_steps for name in plants}
+    clock = time.perf_counter
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for k in range(n_steps):
+            for name, plant in plants.items():
+                t0 = clock()
+                results[name][k] = step(plant, k)
+                times[name][k] = clock() - t0
+    finally:
+        if was_enabled:
+            gc.enable()
+    return {name: (times[name], results[name]) for name in plants}
+
+
+def bench_steps(
+    grid: Grid,
+    theta: Theta,
+    layer_mm: float | None,
+    n_steps: int,
+    warmup: int,
+    classes: dict[str, type],
+) -> list[dict[str, Any]]:
+    """Per-step timings of the three driving modes on ``grid``, each plant class in turn."""
     rows: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-    plant = ViscoelasticPlant(grid, theta, dt=DT, scheme="bdf2")
-    setup_s = time.perf_counter() - t0
-
+    plants, setup = {}, {}
+    for name, cls in classes.items():
+        t0 = time.perf_counter()
+        plants[name] = cls(grid, theta, dt=DT, scheme="bdf2", contact_layer_mm=layer_mm)
+        setup[name] = time.perf_counter() - t0
     traction = _gaussian_traction(grid)
-    plant.reset()
-    for _ in range(warmup):
-        plant.step_traction(traction)
-    samples, _ = time_each([lambda: plant.step_traction(traction)] * n_steps)
-    # Reading the full field is separate: the plant may rebuild it lazily on access.
-    read_phi, _ = time_each([lambda: (plant.step_traction(traction), plant.phi)] * n_steps)
-    rows.append(
-        _row(
-            grid,
+    depths = _ramp_depths(warmup + n_steps)
+    modes: list[tuple[str, Callable[[Any, int], object], Callable[[Any, int], object], str]] = [
+        (
             "force in (step_traction)",
-            samples,
-            read_phi,
-            setup_s,
-            contact=float((traction[grid.mask] > 0).sum()),
-            note=f"Gaussian traction, σ {TRACTION_SIGMA_MM:g} mm, {TRACTION_RESULTANT_N:g} N",
-        )
-    )
-
-    plant.reset()
-    for _ in range(warmup):
-        plant.step_indent(HOLD_DEPTH_MM, SPHERE)
-    samples, results = time_each([lambda: plant.step_indent(HOLD_DEPTH_MM, SPHERE)] * n_steps)
-    contacts, iters = _contact_stats(results)
-    read_phi, _ = time_each(
-        [lambda: (plant.step_indent(HOLD_DEPTH_MM, SPHERE), plant.phi)] * n_steps
-    )
-    rows.append(
-        _row(
-            grid,
+            lambda p, k: p.step_traction(traction),
+            lambda p, k: p.step_traction(traction),
+            f"Gaussian traction, σ {TRACTION_SIGMA_MM:g} mm, {TRACTION_RESULTANT_N:g} N",
+        ),
+        (
             "position in, hold (step_indent)",
-            samples,
-            read_phi,
-            setup_s,
-            contact=float(np.mean(contacts)),
-            iterations=float(np.mean(iters)),
-            note=f"sphere R {SPHERE.radius_mm:g} mm at {HOLD_DEPTH_MM:g} mm",
-        )
-    )
-
-    depths = _ramp_depths(warmup + 2 * n_steps)
-    plant.reset()
-    for d in depths[:warmup]:
-        plant.step_indent(float(d), SPHERE)
-    samples, results = time_each(
-        [(lambda d=float(d): plant.step_indent(d, SPHERE)) for d in depths[warmup:][:n_steps]]
-    )
-    contacts, iters = _contact_stats(results)
-    read_phi, _ = time_each(
-        [
-            (lambda d=float(d): (plant.step_indent(d, SPHERE), plant.phi))
-            for d in depths[warmup + n_steps :]
-        ]
-    )
-    lo, hi = RAMP_DEPTHS_MM
-    rows.append(
-        _row(
-            grid,
+            lambda p, k: p.step_indent(HOLD_DEPTH_MM, SPHERE),
+            lambda p, k: p.step_indent(HOLD_DEPTH_MM, SPHERE),
+            f"sphere R {SPHERE.radius_mm:g} mm at {HOLD_DEPTH_MM:g} mm",
+        ),
+        (
             "position in, ramp (step_indent)",
-            samples,
-            read_phi,
-            setup_s,
-            contact=float(np.mean(contacts)),
-            iterations=float(np.mean(iters)),
-            contact_range=(int(min(contacts)), int(max(contacts))),
-            note=f"sphere R {SPHERE.radius_mm:g} mm, {lo:g}↔{hi:g} mm at {RAMP_SPEED_MM_S:g} mm/s",
+            lambda p, k: p.step_indent(float(depths[k]), SPHERE),
+            lambda p, k: p.step_indent(float(depths[warmup + k]), SPHERE),
+            "sphere R {:g} mm, {:g}↔{:g} mm at {:g} mm/s".format(
+                SPHERE.radius_mm, *RAMP_DEPTHS_MM, RAMP_SPEED_MM_S
+            ),
+        ),
+    ]
+    for mode, warm, step, note in modes:
+        for p in plants.values():
+            p.reset()
+            for k in range(warmup):
+                warm(p, k)
+        timed = _interleaved(plants, step, n_steps)
+        read_phi = _interleaved(
+            plants, lambda p, k, step=step: (step(p, k), p.phi), min(n_steps, 1000)
         )
-    )
+        for name, (samples, results) in timed.items():
+            extra: dict[str, Any] = {}
+            if mode.startswith("force"):
+                extra["contact"] = float((traction[grid.mask] > 0).sum())
+            else:
+                contacts, iters = _contact_stats(results)
+                extra.update(contact=float(np.mean(contacts)), iterations=float(np.mean(iters)))
+                if "ramp" in mode:
+                    extra["contact_range"] = (int(min(contacts)), int(max(contacts)))
+            phi_times = read_phi[name][0]
+            row = _row(grid, mode, samples, phi_times, setup[name], version=name, note=note)
+            rows.append({**row, **extra})
     return rows
 
 
@@ -389,23 +399,48 @@ def _errors(numeric: np.ndarray, exact: np.ndarray) -> dict[str, float]:
     return {"rms_error_mm": float(np.sqrt(np.mean(e**2))), "max_error_mm": float(np.abs(e).max())}
 
 
-def openloop_catchctl(grid: Grid, theta: Theta, mode: AnalyticMode, repeats: int) -> dict[str, Any]:
-    """The plant (BDF2, dt = 1 ms, traction 0) from the exact mode, to ``T_END``."""
+@dataclass(frozen=True)
+class OpenLoopCase:
+    """One open-loop problem: a material's θ (face-traction reading), a mode, a horizon."""
+
+    material: str
+    mode: tuple[int, int, int]
+    t_end: float
+    note: str
+
+
+OPEN_LOOP_CASES = (
+    OpenLoopCase("nano-foam", MODE, T_END, "not stiff: explicit Euler stable to 47.7 ms"),
+    # the slowest-decaying mode of a stiff plate: e^-2 over 10 ms, explicit limit 0.06 ms
+    OpenLoopCase("thin-porcelain", (0, 1, 1), 0.01, "stiff: explicit Euler stable to 0.06 ms"),
+)
+
+
+def openloop_catchctl(
+    grid: Grid,
+    theta: Theta,
+    mode: AnalyticMode,
+    repeats: int,
+    t_end: float = T_END,
+    cls: type = ViscoelasticPlant,
+    label: str = "catchctl ViscoelasticPlant, BDF2, dt 1 ms",
+) -> dict[str, Any]:
+    """The plant (BDF2, dt = 1 ms, traction 0) from the exact mode, to ``t_end``."""
     x = grid.x[:, None, None]
     y = grid.y[None, :, None]
     z = grid.z[None, None, :]
     phi0 = mode(x, y, z, 0.0)
     phi_prev = mode(x, y, z, -DT)  # exact history: BDF2 from the first step
-    n_steps = round(T_END / DT)
+    n_steps = round(t_end / DT)
 
-    def run(plant: ViscoelasticPlant) -> np.ndarray:
+    def run(plant: Any) -> np.ndarray:
         plant.reset(phi0, phi_prev=phi_prev)
         for _ in range(n_steps):
             plant.step_traction(0.0)
         return plant.phi
 
     t0 = time.perf_counter()
-    plant = ViscoelasticPlant(grid, theta, dt=DT, scheme="bdf2")
+    plant = cls(grid, theta, dt=DT, scheme="bdf2")
     phi = run(plant)
     setup_s = time.perf_counter() - t0
     walls, _ = time_each([lambda: run(plant)] * repeats)
@@ -420,15 +455,15 @@ def openloop_catchctl(grid: Grid, theta: Theta, mode: AnalyticMode, repeats: int
     z_h = (theta.lam - theta.epsilon * mu_h) * DT
     growth = max(np.abs(np.roots([1.5 - z_h, -2.0, 0.5])))
     peak = float(np.abs(phi0).max())
-    predicted = peak * abs(growth**n_steps - math.exp(mode.rate * T_END))
+    predicted = peak * abs(growth**n_steps - math.exp(mode.rate * t_end))
     return {
-        "solver": "catchctl ViscoelasticPlant, BDF2, dt 1 ms",
+        "solver": label,
         "steps": n_steps,
         "setup_and_first_run_s": setup_s,
         "wall": summarise(walls),
         "walls_s": walls.tolist(),
         "predicted_max_error_mm": predicted,
-        **_errors(phi, mode(x, y, z, T_END)),
+        **_errors(phi, mode(x, y, z, t_end)),
     }
 
 
@@ -449,9 +484,18 @@ def _stencil_sparsity(shape: tuple[int, int, int]) -> sp.csr_matrix:
 
 
 def openloop_pypde(
-    grid: Grid, theta: Theta, mode: AnalyticMode, solvers: Sequence[str], repeats: int
+    grid: Grid,
+    theta: Theta,
+    mode: AnalyticMode,
+    solvers: Sequence[str],
+    repeats: int,
+    t_end: float = T_END,
 ) -> list[dict[str, Any]]:
-    """py-pde on a cell-centred grid with the same node count, one row per solver."""
+    """py-pde on a cell-centred grid with the same node count, one row per solver.
+
+    The explicit Euler runs at 1 ms or, where that is unstable, at 0.9× its stability
+    limit (rounded so the horizon is a whole number of steps).
+    """
     import pde
     from pde.solvers.base import SolverBase
 
@@ -464,12 +508,24 @@ def openloop_pypde(
     coords = pgrid.cell_coords
     xc, yc, zc = coords[..., 0], coords[..., 1], coords[..., 2]
     start = mode(xc, yc, zc, 0.0)
-    exact = mode(xc, yc, zc, T_END)
+    exact = mode(xc, yc, zc, t_end)
+    dt_euler = min(DT, t_end / math.ceil(t_end / (0.9 * explicit_stable_dt(grid, theta))))
     bc = {"x-": {"value": 0}, "x+": {"derivative": 0}, "y": {"value": 0}, "z": {"value": 0}}
     eq = pde.PDE({"phi": f"{theta.epsilon!r} * laplace(phi) + ({theta.lam!r}) * phi"}, bc=bc)
     scipy_tol = {"rtol": SCIPY_RTOL, "atol": SCIPY_ATOL}
     configs: dict[str, tuple[str, dict[str, Any], float | None, str]] = {
-        "euler": ("euler", {"adaptive": False}, DT, "explicit Euler, dt 1 ms, numba"),
+        "euler": (
+            "euler",
+            {"adaptive": False},
+            dt_euler,
+            f"explicit Euler, dt {dt_euler * 1e3:.3g} ms, numba",
+        ),
+        "rk45-loose": (
+            "scipy",
+            {"method": "RK45", "rtol": 1e-3, "atol": 1e-6},
+            None,
+            "scipy solve_ivp RK45 adaptive, rtol 0.001",
+        ),
         "implicit": ("implicit", {}, DT, "implicit Euler (fixed-point), dt 1 ms, numba"),
         "crank-nicolson": ("crank-nicolson", {}, DT, "Crank–Nicolson (fixed-point), dt 1 ms"),
         "rk45": (
@@ -497,20 +553,24 @@ def openloop_pypde(
         t0 = time.perf_counter()
         solver = SolverBase.from_name(name, pde=eq, backend="numba", **kwargs)
         field = pde.ScalarField(pgrid, start)
-        stepper = solver.make_stepper(field, dt)  # numba compilation happens here
-        stepper(field, 0.0, T_END)
+        try:
+            stepper = solver.make_stepper(field, dt)  # numba compilation happens here
+            stepper(field, 0.0, t_end)
+        except Exception as exc:  # a solver that fails is a result
+            rows.append({"solver": f"py-pde {label}", "key": key, "failed": repr(exc)[:200]})
+            continue
         setup_s = time.perf_counter() - t0
         state: dict[str, Any] = {}
 
         def run(stepper=stepper, state=state) -> None:
             f = pde.ScalarField(pgrid, start)
-            t_reached = stepper(f, 0.0, T_END)
+            t_reached = stepper(f, 0.0, t_end)
             state["field"], state["t"] = f, t_reached
 
         reps = 1 if key == "bdf-dense" else repeats
         walls, _ = time_each([run] * reps)
-        if not math.isclose(state["t"], T_END, rel_tol=1e-9, abs_tol=1e-12):
-            raise BenchError(f"py-pde {key} stopped at t = {state['t']} instead of {T_END}")
+        if not math.isclose(state["t"], t_end, rel_tol=1e-9, abs_tol=1e-12):
+            raise BenchError(f"py-pde {key} stopped at t = {state['t']} instead of {t_end}")
         steps = solver.info.get("steps")
         rows.append(
             {
@@ -535,32 +595,62 @@ def explicit_stable_dt(grid: Grid, theta: Theta) -> float:
 
 # -- output ------------------------------------------------------------------------------
 def markdown_steps(rows: list[dict[str, Any]]) -> str:
-    """Table of step times."""
+    """Table of step times, before and after side by side (ratio = before ÷ after)."""
     head = (
-        "| grid | mode | contact nodes | active-set iters | median µs/step | IQR µs | p99 µs "
-        "| sim s / wall s (median) | (mean) | + read φ, median µs |\n"
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "| reading | grid | mode | version | contact nodes | active-set iters "
+        "| median µs/step | IQR µs | p99 µs | before ÷ after (median) | sim s / wall s "
+        "| + read φ, median µs |\n"
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
     )
     lines = [head]
+    before = {
+        (r["reading"], r["grid_name"], r["mode"]): r["step"]["median_us"]
+        for r in rows
+        if r["version"] == "before"
+    }
     for r in rows:
         s = r["step"]
         contact = f"{r['contact']:.0f}"
         if "contact_range" in r:
             contact += " ({}–{})".format(*r["contact_range"])
         iters = f"{r['iterations']:.2f}" if "iterations" in r else "–"
+        ref = before.get((r["reading"], r["grid_name"], r["mode"]))
+        ratio = f"{ref / s['median_us']:.1f}×" if ref and r["version"] != "before" else ""
+        g = r["grid"]
         lines.append(
-            f"| {r['grid']['nx']}×{r['grid']['ny']}×{r['grid']['nz']} = {r['grid']['nodes']} "
-            f"| {r['mode']} | {contact} | {iters} | {s['median_us']:.1f} "
+            f"| {r['reading']} | {g['nx']}×{g['ny']}×{g['nz']} = {g['nodes']} "
+            f"| {r['mode']} | {r['version']} | {contact} | {iters} | {s['median_us']:.1f} "
             f"| {s['iqr_us']:.1f} ({s['q1_us']:.1f}–{s['q3_us']:.1f}) | {s['p99_us']:.1f} "
-            f"| {r['realtime_factor_median']:.1f}× | {r['realtime_factor_mean']:.1f}× "
+            f"| {ratio} | {r['realtime_factor_median']:.0f}× "
             f"| {r['step_and_read_phi']['median_us']:.1f} |"
         )
     return "\n".join(lines)
 
 
+def markdown_scaling(rows: list[dict[str, Any]]) -> str:
+    """Fine-grid ÷ default-grid step time against the node ratio, per reading and mode."""
+    lines = [
+        "| reading | mode | version | default µs | 4× finer µs | time ratio | node ratio |",
+        "|---|---|---|---:|---:|---:|---:|",
+    ]
+    by = {(r["reading"], r["mode"], r["version"], r["grid_name"]): r for r in rows}
+    for (reading, mode, version, grid_name), r in by.items():
+        if grid_name != "default":
+            continue
+        fine = by.get((reading, mode, version, "4x finer"))
+        if fine is None:
+            continue
+        a, b = r["step"]["median_us"], fine["step"]["median_us"]
+        nodes = fine["grid"]["nodes"] / r["grid"]["nodes"]
+        lines.append(
+            f"| {reading} | {mode} | {version} | {a:.1f} | {b:.1f} | {b / a:.2f} | {nodes:.2f} |"
+        )
+    return "\n".join(lines)
+
+
 def markdown_openloop(rows: list[dict[str, Any]]) -> str:
-    """Side-by-side table of the open-loop comparison."""
-    ref = rows[0]["wall"]["median_us"]
+    """Side-by-side table of the open-loop comparison (time ÷ catchctl's, after)."""
+    ref = next(r for r in rows if r["solver"].startswith("catchctl") and "before" not in r)
     head = (
         "| solver | steps / RHS evals | wall ms, median (IQR) | time ÷ catchctl "
         "| RMS error mm | max error mm | setup + 1st run s |\n"
@@ -568,23 +658,69 @@ def markdown_openloop(rows: list[dict[str, Any]]) -> str:
     )
     lines = [head]
     for r in rows:
+        if "failed" in r:
+            lines.append(f"| {r['solver']} | – | failed: {r['failed'][:60]} | | | | |")
+            continue
         w = r["wall"]
         steps = r.get("steps", r.get("steps_or_rhs_evaluations"))
         lines.append(
             f"| {r['solver']} | {steps if steps is not None else '–'} "
-            f"| {w['median_us'] / 1e3:.2f} ({w['iqr_us'] / 1e3:.2f}) "
-            f"| {w['median_us'] / ref:.2f} "
+            f"| {w['median_us'] / 1e3:.3f} ({w['iqr_us'] / 1e3:.3f}) "
+            f"| {w['median_us'] / ref['wall']['median_us']:.2f} "
             f"| {r['rms_error_mm']:.2e} | {r['max_error_mm']:.2e} "
             f"| {r['setup_and_first_run_s']:.3g} |"
         )
     return "\n".join(lines)
 
 
-def fastest_comparable(rows: list[dict[str, Any]], slack: float = 1.5) -> dict[str, Any] | None:
-    """The fastest py-pde row whose RMS error is within ``slack`` × the best RMS error."""
-    best = min(r["rms_error_mm"] for r in rows)
-    ok = [r for r in rows[1:] if r["rms_error_mm"] <= slack * best]
+def fastest_comparable(
+    rows: list[dict[str, Any]], reference: dict[str, Any], slack: float = 1.5
+) -> dict[str, Any] | None:
+    """The fastest py-pde row whose RMS error is within ``slack`` × catchctl's (or better)."""
+    ok = [
+        r
+        for r in rows
+        if "failed" not in r
+        and r["solver"].startswith("py-pde")
+        and math.isfinite(r["rms_error_mm"])
+        and r["rms_error_mm"] <= slack * reference["rms_error_mm"]
+    ]
     return min(ok, key=lambda r: r["wall"]["median_us"]) if ok else None
+
+
+def first_call_cost() -> dict[str, float]:
+    """Seconds of a fresh process: import the plant, build it, one contact step.
+
+    Run three ways: the plant before issue 14 (no compiled code), the compiled plant
+    with an empty numba cache (a clean clone's first run: everything compiles), and
+    again with that cache filled (every later process).
+    """
+    import tempfile
+
+    code = (
+        "import time; t0 = time.perf_counter();{imp}"
+        "from catchctl.materials.catalogue import load_catalogue;"
+        "from catchctl.model.templates import SphereTip;"
+        "m = load_catalogue().get('nano-foam');"
+        "p = Plant(m.sample.grid(), m.theta, contact_layer_mm=m.contact_layer_mm);"
+        "p.step_indent(1.0, SphereTip()); p.step_indent(1.0, SphereTip());"
+        "p.step_traction(0.0); print(time.perf_counter() - t0)"
+    )
+    new = code.format(imp="from catchctl.model.plant import ViscoelasticPlant as Plant;")
+    old = code.format(
+        imp=f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r});"
+        f"from baseline import load_module;"
+        f"Plant = load_module({BASELINE!r}, 'catchctl/model/plant.py').ViscoelasticPlant;"
+    )
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for name, src in (("before", old), ("empty cache", new), ("cached", new)):
+            res = subprocess.run(
+                [sys.executable, "-c", src], env=env, capture_output=True, text=True, check=True
+            )
+            out[name] = float(res.stdout.strip().splitlines()[-1])
+    return out
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -597,6 +733,11 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
         "--pde-solvers",
         default=",".join(PYPDE_SOLVERS),
         help=f"comma list from {', '.join(PYPDE_SOLVERS + PYPDE_OPTIONAL)}",
+    )
+    ap.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help=f"skip the 'before' rows (the plant at {BASELINE}, read from git)",
     )
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output path")
     return ap.parse_args(argv)
@@ -622,102 +763,114 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BenchError as exc:
         sys.exit(f"bench_plant: {exc}")
     info = machine_info(pinned)
-    theta, grids = benchmark_grids()
+    info["load_average_start"] = os.getloadavg()
+    classes: dict[str, type] = {"after": ViscoelasticPlant}
+    if not args.no_baseline:
+        try:
+            old = load_module(BASELINE, "catchctl/model/plant.py")
+        except BaselineError as exc:
+            sys.exit(f"bench_plant: {exc} (run with --no-baseline)")
+        classes = {"before": old.ViscoelasticPlant, "after": ViscoelasticPlant}
     t_start = time.perf_counter()
 
     step_rows: list[dict[str, Any]] = []
-    for name, grid in grids.items():
-        print(f"[plant steps] {name}: {grid_label(grid)}", file=sys.stderr, flush=True)
-        for row in bench_steps(grid, theta, n_steps, warmup):
-            row["grid_name"] = name
-            step_rows.append(row)
+    grids: dict[str, Grid] = {}
+    for reading in READINGS:
+        theta, layer_mm, grids = benchmark_grids(reading)
+        for name, grid in grids.items():
+            print(f"[plant steps] {reading}, {name}: {grid_label(grid)}", file=sys.stderr)
+            for row in bench_steps(grid, theta, layer_mm, n_steps, warmup, classes):
+                row["grid_name"], row["reading"] = name, reading
+                step_rows.append(row)
 
-    grid = grids["default"]
-    sample = load_catalogue(reading="traction").get(MATERIAL).sample
-    mode = AnalyticMode(sample.thickness_mm, sample.width_mm, sample.height_mm, theta, *MODE)
-    print("[open loop] catchctl", file=sys.stderr, flush=True)
-    open_rows = [openloop_catchctl(grid, theta, mode, repeats)]
-    print(
-        f"[open loop] py-pde: {', '.join(solvers)} (numba compiles first)",
-        file=sys.stderr,
-        flush=True,
-    )
-    open_rows += openloop_pypde(grid, theta, mode, solvers, repeats)
+    catalogue = load_catalogue(reading="traction")
+    open_cases = []
+    for case in OPEN_LOOP_CASES:
+        material = catalogue.get(case.material)
+        sample, theta = material.sample, material.theta
+        grid = sample.grid()
+        mode = AnalyticMode(
+            sample.thickness_mm, sample.width_mm, sample.height_mm, theta, *case.mode
+        )
+        print(f"[open loop] {case.material}: catchctl", file=sys.stderr, flush=True)
+        rows = [
+            openloop_catchctl(
+                grid, theta, mode, repeats, case.t_end, cls=cls, label=f"{CATCHCTL} ({version})"
+            )
+            for version, cls in classes.items()
+        ]
+        for r in rows:
+            if "(before)" in r["solver"]:
+                r["before"] = True
+        print(f"[open loop] {case.material}: py-pde {', '.join(solvers)}", file=sys.stderr)
+        rows += openloop_pypde(grid, theta, mode, solvers, repeats, case.t_end)
+        after = next(r for r in rows if r["solver"].endswith("(after)"))
+        fastest = fastest_comparable(rows, after)
+        open_cases.append(
+            {
+                "material": case.material,
+                "note": case.note,
+                "mode_nmp": list(case.mode),
+                "T_s": case.t_end,
+                "decay_rate_per_s": mode.rate,
+                "explicit_euler_stable_dt_s": explicit_stable_dt(grid, theta),
+                "rows": rows,
+                "fastest_pypde_at_comparable_error": fastest["solver"] if fastest else None,
+                "catchctl_over_fastest": (
+                    after["wall"]["median_us"] / fastest["wall"]["median_us"] if fastest else None
+                ),
+            }
+        )
+    print("[first call] three fresh processes", file=sys.stderr, flush=True)
+    first = first_call_cost() if not args.no_baseline else {}
     elapsed = time.perf_counter() - t_start
-    fastest = fastest_comparable(open_rows)
+    info["load_average_end"] = os.getloadavg()
 
-    default_rows = [r for r in step_rows if r["grid_name"] == "default"]
-    goal_met = {r["mode"]: r["realtime_factor_median"] >= REAL_TIME_GOAL for r in default_rows}
     result = {
         "machine": info,
         "material": MATERIAL,
-        "theta": theta.as_dict(),
         "dt_s": DT,
         "grids": {k: {**g.describe(), "label": grid_label(g)} for k, g in grids.items()},
         "four_times_finer": "lateral spacing /√2 (sample.grid(2/√2 mm)), depth cells ×2",
+        "baseline": None if args.no_baseline else BASELINE,
         "steps": step_rows,
-        "goal": {"realtime_factor": REAL_TIME_GOAL, "met_on_default_grid": goal_met},
-        "openloop": {
-            "problem": "φ_t = εΔφ + λφ; φ = 0 at x = 0 and lateral faces; φ_x = 0 at x = δ",
-            "mode_nmp": list(MODE),
-            "decay_rate_per_s": mode.rate,
-            "T_s": T_END,
-            "catchctl_grid": "node-based: x = i·hx (i = 1..nx, face half cell), "
-            "y_j = -W/2 + j·W/(ny+1)",
-            "pypde_grid": "cell-centred CartesianGrid, same nx×ny×nz cells: "
-            "x = (i+½)·δ/nx, y = -W/2 + (j+½)·W/ny",
-            "explicit_euler_stable_dt_s": explicit_stable_dt(grid, theta),
-            "explicit_euler_stable_dt_by_material_s": {
-                m.name: explicit_stable_dt(m.sample.grid(), m.theta)
-                for m in load_catalogue(reading="traction").materials.values()
-            },
-            "rows": open_rows,
-            "fastest_pypde_at_comparable_error": fastest["solver"] if fastest else None,
-        },
+        "openloop": open_cases,
+        "first_call_s": first,
         "elapsed_s": elapsed,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1, ensure_ascii=False) + "\n", "utf-8")
 
     print(f"## Plant step time ({MATERIAL}, BDF2, dt = 1 ms, one core)\n")
-    for name, g in grids.items():
-        print(f"- {name} grid: {grid_label(g)}")
-    print()
     print(markdown_steps(step_rows))
-    print()
-    print(
-        f"Goal {REAL_TIME_GOAL:g}× real time on the default grid: "
-        + "; ".join(f"{m}: {'met' if ok else 'NOT met'}" for m, ok in goal_met.items())
-    )
-    print(
-        f"\n## Open loop vs py-pde: mode (n, m, p) = {MODE}, T = {T_END:g} s, "
-        f"decay rate {mode.rate:.3f}/s, default grid ({grid.n_nodes} nodes)\n"
-    )
-    print(markdown_openloop(open_rows))
-    if fastest is not None:
-        ratio = fastest["wall"]["median_us"] / open_rows[0]["wall"]["median_us"]
+    print("\n### Scaling with the grid\n")
+    print(markdown_scaling(step_rows))
+    for case in open_cases:
         print(
-            f"\nFastest py-pde solver at comparable error (RMS within 1.5× of the best): "
-            f"{fastest['solver']}, {ratio:.2f}× catchctl's wall time."
+            f"\n## Open loop vs py-pde: {case['material']} ({case['note']}), mode "
+            f"{tuple(case['mode_nmp'])}, T = {case['T_s']:g} s, decay rate "
+            f"{case['decay_rate_per_s']:.3f}/s\n"
         )
-    print(
-        f"catchctl's max error predicted from BDF2 on the discrete eigenvalue: "
-        f"{open_rows[0]['predicted_max_error_mm']:.2e} mm (measured "
-        f"{open_rows[0]['max_error_mm']:.2e}): the error is the grid's, not the stepper's."
-    )
-    stable = result["openloop"]["explicit_euler_stable_dt_by_material_s"]
-    print(
-        f"Explicit-Euler stability limit on the default grid: dt < "
-        f"{explicit_stable_dt(grid, theta) * 1e3:.3g} ms for {MATERIAL}; "
-        + ", ".join(f"{k} {v * 1e3:.3g} ms" for k, v in stable.items() if k != MATERIAL)
-        + "."
-    )
+        print(markdown_openloop(case["rows"]))
+        if case["fastest_pypde_at_comparable_error"]:
+            print(
+                f"\nFastest py-pde solver at catchctl's error or better (RMS ≤ 1.5×): "
+                f"{case['fastest_pypde_at_comparable_error']}; catchctl takes "
+                f"{case['catchctl_over_fastest']:.2f}× its time."
+            )
+    if first:
+        print(
+            "\nFirst call (fresh process: import, build, two contact steps, one force step): "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in first.items())
+        )
+    la0, la1 = info["load_average_start"], info["load_average_end"]
     print(
         f"\nMachine: {info['cpu_model']}, nproc {info['nproc']}, pinned to CPU "
-        f"{info['pinned_cpu']}; Python {info['python']}, numpy {info['numpy']}, "
-        f"scipy {info['scipy']}, py-pde {info['py-pde']}, numba {info['numba']}; "
-        f"catchctl {info['catchctl_revision']}; {info['date_utc']}; "
-        f"benchmark took {elapsed:.0f} s. Raw numbers: {args.out}"
+        f"{info['pinned_cpu']}; load average {la0[0]:.1f} at the start, {la1[0]:.1f} at the "
+        f"end; Python {info['python']}, numpy {info['numpy']}, scipy {info['scipy']}, "
+        f"py-pde {info['py-pde']}, numba {info['numba']}; catchctl "
+        f"{info['catchctl_revision']}; {info['date_utc']}; benchmark took {elapsed:.0f} s. "
+        f"Raw numbers: {args.out}"
     )
     return 0
 

@@ -1,138 +1,275 @@
-"""Benchmark of press (issue 4): one control step, and the 17 s press end to end.
+"""Benchmark of press (issues 4 and 14): one control step, and the 17 s press end to end.
 
 Run from the repository root::
 
-    python bench/bench_press.py [--repeats 3]
+    python bench/bench_press.py [--repeats 3] [--steps 5000] [--no-baseline]
 
-1. One control step on the default grid (nano-foam): the observer's share per step (it
-   steps once per 60 Hz frame, so its cost is spread over ~16.7 steps), the planner,
-   the admittance filter and the backstepping law, timed one by one with
-   ``time.perf_counter``; medians over thousands of steps.
-2. ``catchctl press --material nano-foam`` (17 s, sim) end to end including the MCAP log,
-   the report and the summary: wall time, median of ``--repeats`` runs, and the
-   real-time factor ``17 s / wall``; and the same without the plant (the simulator's share
-   measured by timing its ``wait_until``).
+1. One control step on the default grid (nano-foam, the contact-layer reading): the
+   field observer's update per 60 Hz frame (its share per 1 kHz step is 60/1000 of it)
+   and the rest of a step (planner, admittance filter, backstepping law, rate limit),
+   each timed with ``time.perf_counter``. The controller before issue 14 (``BASELINE``,
+   read from git with its observer, planner and plant) runs beside it, frame by frame,
+   on the same inputs; their depth commands are compared.
+2. ``run_press`` of ``catchctl press --material nano-foam`` (17 s simulated, in-process)
+   end to end with the MCAP log, the report and the summary: wall time, median of
+   ``--repeats`` runs, the real-time factor ``17 s / wall``, and the shares of the
+   simulator (its ``wait_until``: the plant at 1 kHz and the sensor model), the
+   controller (``on_frame`` + ``step``) and the rest. The "before" press runs the old
+   plant in the simulator and the old controller, alternating with the new one.
 
 Numerical libraries run on one thread; the process is pinned to one core where allowed.
+Medians and IQR; the machine line (date, load average, versions) is printed at the end.
 """
 
 from __future__ import annotations
 
 import os
 
-for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+for _name in (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
+):
     os.environ[_name] = "1"
 
 import argparse  # noqa: E402
 import gc  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
+from baseline import BASELINE, BaselineError, baseline_modules  # noqa: E402
+from bench_plant import machine_info, pin_to_one_core, summarise  # noqa: E402
+
+__all__ = ["main"]
+
+DEFAULT_OUT = Path(__file__).resolve().parent / "out" / "press.json"
+PRESS_S = 17.0
+FRAME_S = 1 / 60
 
 
-def _pin() -> None:
-    try:
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    except (AttributeError, OSError):
-        pass
-
-
-def control_step(n_steps: int = 5000) -> dict[str, float]:
-    """Median µs per 1 kHz control step, by part."""
+def _controllers(versions: dict[str, Any]) -> dict[str, Any]:
     from catchctl.control.gains import AdmittanceGains
-    from catchctl.control.press_controller import PressController, PressTargets, force_profile
     from catchctl.materials import load_catalogue
     from catchctl.model.templates import SphereTip
 
     foam = load_catalogue().get("nano-foam")
-    ctl = PressController(
-        foam.sample.grid(),
-        foam.theta,
-        SphereTip(),
-        AdmittanceGains(0.2, 0.5),
-        PressTargets(force_profile("step", 8.0), 8.0, foam.limits.max_depth_mm),
-        contact_layer_mm=foam.contact_layer_mm,
-    )
-    ctl.reset()
-    frame_period = 1 / 60
+    out = {}
+    for name, mod in versions.items():
+        ctl = mod.PressController(
+            foam.sample.grid(),
+            foam.theta,
+            SphereTip(),
+            AdmittanceGains(0.2, 0.5),
+            mod.PressTargets(mod.force_profile("step", 8.0), 8.0, foam.limits.max_depth_mm),
+            contact_layer_mm=foam.contact_layer_mm,
+        )
+        ctl.reset()
+        out[name] = ctl
+    return out
+
+
+def control_step(versions: dict[str, Any], frames: int) -> dict[str, Any]:
+    """µs per frame (observer) and per step (the rest), every version in turn."""
+    ctls = _controllers(versions)
+    per_frame = round(FRAME_S / 1e-3)
+    obs = {k: np.empty(frames) for k in ctls}
+    steps = {k: np.empty(frames * per_frame) for k in ctls}
+    commands = {k: np.empty(frames * per_frame) for k in ctls}
+    clock = time.perf_counter
     gc.disable()
     try:
-        obs = []
-        for k in range(300):
-            t0 = time.perf_counter()
-            ctl.on_frame(k * frame_period, 8.0, 1.0)
-            obs.append(time.perf_counter() - t0)
-        steps = []
-        for k in range(n_steps):
-            t0 = time.perf_counter()
-            ctl.step(1.0 + k * 1e-3)
-            steps.append(time.perf_counter() - t0)
+        for f in range(frames):
+            # a press: the tip goes in at 2 mm/s to 2 mm, the force approaches 8 N
+            depth, force = min(2.0, 2.0 * f * FRAME_S), 8.0 * (1 - math.exp(-f / 120))
+            for k, c in ctls.items():
+                t0 = clock()
+                c.on_frame(f * FRAME_S, force, depth)
+                obs[k][f] = clock() - t0
+                for s in range(per_frame):
+                    i = f * per_frame + s
+                    t0 = clock()
+                    out = c.step(f * FRAME_S + s * 1e-3)
+                    steps[k][i] = clock() - t0
+                    commands[k][i] = out.command_depth_mm
     finally:
         gc.enable()
-    per_frame = statistics.median(obs) * 1e6
-    per_step = statistics.median(steps) * 1e6
-    return {
-        "observer_per_frame_us": per_frame,
-        "observer_per_step_us": per_frame * 60 / 1000,
-        "planner_admittance_backstepping_per_step_us": per_step,
-        "control_step_total_us": per_step + per_frame * 60 / 1000,
-    }
+    result: dict[str, Any] = {}
+    for k in ctls:
+        o, s = summarise(obs[k]), summarise(steps[k])
+        result[k] = {
+            "observer_per_frame": o,
+            "step_without_observer": s,
+            "control_step_total_us": s["median_us"] + o["median_us"] * FRAME_S / 1e-3 / 1000,
+        }
+    if "before" in ctls:
+        diff = np.abs(commands["before"] - commands["after"]).max()
+        result["max_command_difference_mm"] = float(diff)
+    return result
 
 
-def press_end_to_end(repeats: int) -> dict[str, float]:
-    """Wall time of the default 17 s press, with logging, report and summary."""
-    from catchctl.devices.simulator import SimulatedStation
+def press_end_to_end(versions: dict[str, Any], repeats: int) -> dict[str, Any]:
+    """Wall time of the default 17 s press with log, report and summary, by share."""
+    import catchctl.devices.simulator as simulator
+    import catchctl.runtime.press as press
     from catchctl.runtime.press import PressConfig, run_press
 
-    walls, plant = [], []
-    original = SimulatedStation.wait_until
-    spent = [0.0]
+    spent = {"simulator": 0.0, "controller": 0.0}
 
-    def timed(self, t):
-        t0 = time.perf_counter()
-        original(self, t)
-        spent[0] += time.perf_counter() - t0
+    def timed(cls: type, names: tuple[str, ...], bucket: str) -> dict[str, Any]:
+        saved = {n: getattr(cls, n) for n in names}
 
-    SimulatedStation.wait_until = timed  # type: ignore[method-assign]
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            for r in range(repeats):
-                spent[0] = 0.0
+        def wrap(fn: Any) -> Any:
+            def inner(self: Any, *a: Any) -> Any:
                 t0 = time.perf_counter()
-                run_press(PressConfig(material="nano-foam", out=Path(tmp), run_id=f"r{r}"))
-                walls.append(time.perf_counter() - t0)
-                plant.append(spent[0])
-    finally:
-        SimulatedStation.wait_until = original  # type: ignore[method-assign]
-    wall = statistics.median(walls)
-    return {
-        "wall_s_median": wall,
-        "wall_s_all": walls,
-        "real_time_factor": 17.0 / wall,
-        "simulator_s_median": statistics.median(plant),
-        "everything_but_simulator_s": wall - statistics.median(plant),
+                try:
+                    return fn(self, *a)
+                finally:
+                    spent[bucket] += time.perf_counter() - t0
+
+            return inner
+
+        for n, fn in saved.items():
+            setattr(cls, n, wrap(fn))
+        return saved
+
+    original = {"plant": simulator.ViscoelasticPlant, "controller": press.PressController}
+    runs: dict[str, dict[str, list[float]]] = {
+        k: {"wall": [], "simulator": [], "controller": []} for k in versions
     }
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            for name, (plant_cls, ctl_cls) in versions.items():
+                simulator.ViscoelasticPlant = plant_cls
+                press.PressController = ctl_cls
+                saved_sim = timed(simulator.SimulatedStation, ("wait_until",), "simulator")
+                saved_ctl = timed(ctl_cls, ("on_frame", "step"), "controller")
+                spent.update(simulator=0.0, controller=0.0)
+                try:
+                    t0 = time.perf_counter()
+                    run_press(PressConfig(material="nano-foam", out=Path(tmp), run_id=f"{name}{r}"))
+                    runs[name]["wall"].append(time.perf_counter() - t0)
+                finally:
+                    for n, fn in saved_sim.items():
+                        setattr(simulator.SimulatedStation, n, fn)
+                    for n, fn in saved_ctl.items():
+                        setattr(ctl_cls, n, fn)
+                    simulator.ViscoelasticPlant = original["plant"]
+                    press.PressController = original["controller"]
+                runs[name]["simulator"].append(spent["simulator"])
+                runs[name]["controller"].append(spent["controller"])
+    out = {}
+    for name, r in runs.items():
+        wall = statistics.median(r["wall"])
+        sim, ctl = statistics.median(r["simulator"]), statistics.median(r["controller"])
+        out[name] = {
+            "wall_s_median": wall,
+            "wall_s_all": r["wall"],
+            "real_time_factor": PRESS_S / wall,
+            "simulator_s": sim,
+            "controller_s": ctl,
+            "rest_s": wall - sim - ctl,
+            "loop_real_time_factor": PRESS_S / (sim + ctl),
+        }
+    return out
 
 
-def main() -> None:
+def _markdown(step: dict[str, Any], e2e: dict[str, Any]) -> str:
+    lines = [
+        "| quantity | " + " | ".join(k for k in step if k in e2e) + " |",
+        "|---|" + "---:|" * len([k for k in step if k in e2e]),
+    ]
+    names = [k for k in step if k in e2e]
+
+    def row(label: str, values: list[str]) -> None:
+        lines.append(f"| {label} | " + " | ".join(values) + " |")
+
+    def us(s: dict[str, float]) -> str:
+        return f"{s['median_us']:.2f} ({s['q1_us']:.2f}–{s['q3_us']:.2f})"
+
+    row(
+        "observer update per frame, µs, median (IQR)",
+        [us(step[k]["observer_per_frame"]) for k in names],
+    )
+    row(
+        "rest of a control step, µs, median (IQR)",
+        [us(step[k]["step_without_observer"]) for k in names],
+    )
+    row(
+        "control step in all, µs (rest + observer × 60/1000)",
+        [f"{step[k]['control_step_total_us']:.2f}" for k in names],
+    )
+    row("17 s press, wall s (median)", [f"{e2e[k]['wall_s_median']:.2f}" for k in names])
+    row("real-time factor", [f"{e2e[k]['real_time_factor']:.1f}×" for k in names])
+    row("of which simulator s", [f"{e2e[k]['simulator_s']:.2f}" for k in names])
+    row("of which controller s", [f"{e2e[k]['controller_s']:.2f}" for k in names])
+    row("of which the rest s (log, report, setup)", [f"{e2e[k]['rest_s']:.2f}" for k in names])
+    row(
+        "simulator + controller real-time factor",
+        [f"{e2e[k]['loop_real_time_factor']:.1f}×" for k in names],
+    )
+    return "\n".join(lines)  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run, print the table and the machine line, write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
-    _pin()
-    step = control_step()
-    e2e = press_end_to_end(args.repeats)
-    print("| quantity | value |\n|---|---|")
-    for k, v in {**step, **e2e}.items():
-        if isinstance(v, list):
-            v = ", ".join(f"{x:.2f}" for x in v)
-            print(f"| {k} | {v} |")
-        else:
-            print(f"| {k} | {v:.3f} |")
-    print(f"numpy {np.__version__}, {os.cpu_count()} cores visible, pinned to one")
+    parser.add_argument("--repeats", type=int, default=3, help="whole presses per version")
+    parser.add_argument("--frames", type=int, default=600, help="frames of the control step")
+    parser.add_argument("--cpu", type=int, default=None, help="core to pin to (last allowed)")
+    parser.add_argument("--no-baseline", action="store_true", help=f"skip {BASELINE}")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output path")
+    args = parser.parse_args(argv)
+    pinned = pin_to_one_core(args.cpu)
+    info = machine_info(pinned)
+    info["load_average_start"] = os.getloadavg()
+    from catchctl.control import press_controller
+    from catchctl.model.plant import ViscoelasticPlant
+
+    ctl_versions: dict[str, Any] = {"after": press_controller}
+    press_versions: dict[str, Any] = {
+        "after": (ViscoelasticPlant, press_controller.PressController)
+    }
+    if not args.no_baseline:
+        try:
+            old = baseline_modules()
+        except BaselineError as exc:
+            sys.exit(f"bench_press: {exc} (run with --no-baseline)")
+        ctl_versions = {"before": old["press_controller"], **ctl_versions}
+        press_versions = {
+            "before": (old["plant"].ViscoelasticPlant, old["press_controller"].PressController),
+            **press_versions,
+        }
+    print("[control step]", file=sys.stderr, flush=True)
+    step = control_step(ctl_versions, args.frames)
+    print("[17 s press]", file=sys.stderr, flush=True)
+    e2e = press_end_to_end(press_versions, args.repeats)
+    info["load_average_end"] = os.getloadavg()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        json.dumps({"machine": info, "control_step": step, "press": e2e}, indent=1) + "\n"
+    )
+    print(_markdown(step, e2e))
+    if "max_command_difference_mm" in step:
+        print(f"\nBefore and after commanded depths differ by at most "
+              f"{step['max_command_difference_mm']:.1e} mm over the control-step run.")  # fmt: skip
+    la0, la1 = info["load_average_start"], info["load_average_end"]
+    print(
+        f"\nMachine: {info['cpu_model']}, nproc {info['nproc']}, pinned to CPU "
+        f"{info['pinned_cpu']}; load average {la0[0]:.1f} at the start, {la1[0]:.1f} at the "
+        f"end; Python {info['python']}, numpy {info['numpy']}, numba {info['numba']}; "
+        f"catchctl {info['catchctl_revision']}; {info['date_utc']}. Raw numbers: {args.out}"
+    )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
