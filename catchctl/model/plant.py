@@ -41,7 +41,6 @@ import numpy as np
 import scipy.linalg as sla
 
 from catchctl.errors import InputError
-from catchctl.model import kernels
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale
 from catchctl.model.material import Theta
@@ -164,6 +163,11 @@ class _SpectralState:
         self.s_z = np.ascontiguousarray(self.basis.s_z)
         if not np.array_equal(self.s_z, self.s_z.T):  # pragma: no cover - dst_matrix is
             raise AssertionError("the lateral transform must be symmetric")
+        # numba is imported with the first spectral plant, not with this module: a
+        # process that never steps one (a refused command, a disk grid) does not pay it
+        from catchctl.model import kernels
+
+        self.kernels = kernels
         self.dvec = np.stack([self.basis.face_row, self.basis.face_column])
         self.work = np.zeros((kernels.WORK_ROWS, nm))
         # the scheme whose free face work[0] holds (the last step's kernel left it there)
@@ -230,7 +234,7 @@ class _SpectralState:
         if packed is None:
             idx, inverse, columns = self.factorisations(c0).blocks(active)
             rows = columns.T[:, reach]
-            packed = kernels.pack_factor(np.searchsorted(reach, idx), inverse, rows)
+            packed = self.kernels.pack_factor(np.searchsorted(reach, idx), inverse, rows)
             self._packed[key] = packed
             if len(self._packed) > _CACHE_SIZE:
                 self._packed.popitem(last=False)
@@ -287,7 +291,7 @@ class _SpectralState:
         """``Σ_i weights_i φ(x_i, ·)`` on the face, ``(ny, nz)``, without rebuilding φ."""
         row = np.asarray(weights, dtype=float) @ self.basis.v
         out = np.empty(self._shape[1:])
-        kernels.lateral(row @ self._ring[self._now], self.s_y, self.s_z, out.reshape(-1))
+        self.kernels.lateral(row @ self._ring[self._now], self.s_y, self.s_z, out.reshape(-1))
         return out
 
 
@@ -838,7 +842,7 @@ class ViscoelasticPlant:
         flat = q.reshape(-1)
         active = np.empty(flat.size, dtype=bool)
         trac, trac_prev = self._history_tractions()
-        level = kernels.spectral_source_step(
+        level = st.kernels.spectral_source_step(
             st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal, kn.flags,
             layer, slot, kn.lw, trac, trac_prev, flat, active, st.work, st.free_for == c,
         )  # fmt: skip
@@ -907,7 +911,7 @@ class ViscoelasticPlant:
         resume = 0
         while True:
             fac_a, fac_b = st.factors(c[0])
-            r = kernels.spectral_contact_step(
+            r = st.kernels.spectral_contact_step(
                 st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal,
                 kn.flags, layer, slot, kn.lw, trac, trac_prev, gap, depth_mm, self._reach,
                 self._reach_rows, self._s_yr, self._active, active, fac_a, fac_b, q,
@@ -915,7 +919,7 @@ class ViscoelasticPlant:
             )  # fmt: skip
             if r >= 0:
                 break
-            if r == kernels.DIVERGED:  # pragma: no cover - PDAS converges
+            if r == st.kernels.DIVERGED:  # pragma: no cover - PDAS converges
                 raise RuntimeError("contact active set did not converge")
             st.fetch_factor(c[0], active, self._reach)
             resume = -r
