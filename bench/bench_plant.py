@@ -688,8 +688,8 @@ def fastest_comparable(
     return min(ok, key=lambda r: r["wall"]["median_us"]) if ok else None
 
 
-def first_call_cost() -> dict[str, float]:
-    """Seconds of a fresh process: import the plant, build it, one contact step.
+def first_call_cost() -> dict[str, dict[str, float]]:
+    """Seconds (wall and CPU) of a fresh process: import the plant, build it, step it.
 
     Run three ways: the plant before issue 14 (no compiled code), the compiled plant
     with an empty numba cache (a clean clone's first run: everything compiles), and
@@ -704,7 +704,7 @@ def first_call_cost() -> dict[str, float]:
         "m = load_catalogue().get('nano-foam');"
         "p = Plant(m.sample.grid(), m.theta, contact_layer_mm=m.contact_layer_mm);"
         "p.step_indent(1.0, SphereTip()); p.step_indent(1.0, SphereTip());"
-        "p.step_traction(0.0); print(time.perf_counter() - t0)"
+        "p.step_traction(0.0); print(time.perf_counter() - t0, time.process_time())"
     )
     new = code.format(imp="from catchctl.model.plant import ViscoelasticPlant as Plant;")
     old = code.format(
@@ -712,14 +712,15 @@ def first_call_cost() -> dict[str, float]:
         f"from baseline import load_module;"
         f"Plant = load_module({BASELINE!r}, 'catchctl/model/plant.py').ViscoelasticPlant;"
     )
-    out: dict[str, float] = {}
+    out: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         for name, src in (("before", old), ("empty cache", new), ("cached", new)):
             res = subprocess.run(
                 [sys.executable, "-c", src], env=env, capture_output=True, text=True, check=True
             )
-            out[name] = float(res.stdout.strip().splitlines()[-1])
+            wall, cpu = res.stdout.strip().splitlines()[-1].split()
+            out[name] = {"wall_s": float(wall), "cpu_s": float(cpu)}
     return out
 
 
@@ -861,7 +862,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if first:
         print(
             "\nFirst call (fresh process: import, build, two contact steps, one force step): "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in first.items())
+            + ", ".join(
+                f"{k} {v['wall_s']:.2f} s wall ({v['cpu_s']:.2f} s CPU)" for k, v in first.items()
+            )
         )
     la0, la1 = info["load_average_start"], info["load_average_end"]
     print(

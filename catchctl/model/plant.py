@@ -154,6 +154,7 @@ class _SpectralState:
         self._packed: OrderedDict[tuple[float, bytes], np.ndarray] = OrderedDict()
         self._recent: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._field_cache: tuple[int, np.ndarray] | None = None
+        self._depth_rows: tuple[bytes, np.ndarray] = (b"", np.zeros(0))
         self._shape = grid.shape
         nm = grid.ny * grid.nz
         self._ring = np.zeros((2, grid.nx, nm))
@@ -289,7 +290,10 @@ class _SpectralState:
 
     def depth_sum(self, weights: np.ndarray) -> np.ndarray:
         """``Σ_i weights_i φ(x_i, ·)`` on the face, ``(ny, nz)``, without rebuilding φ."""
-        row = np.asarray(weights, dtype=float) @ self.basis.v
+        key = weights.tobytes()
+        if self._depth_rows[0] != key:  # the observer asks with the same gains every frame
+            self._depth_rows = (key, np.asarray(weights, dtype=float) @ self.basis.v)
+        row = self._depth_rows[1]
         out = np.empty(self._shape[1:])
         self.kernels.lateral(row @ self._ring[self._now], self.s_y, self.s_z, out.reshape(-1))
         return out
