@@ -263,6 +263,33 @@ def _interleaved(
     return {name: (times[name], results[name]) for name in plants}
 
 
+def _interleaved_cpu(
+    plants: dict[str, Any], step: Callable[[Any, int], object], n_steps: int, batch: int = 50
+) -> dict[str, np.ndarray]:
+    """CPU time per step (``time.thread_time``) in batches of ``batch``, plants in turn.
+
+    On an oversubscribed machine the wall clock of a step includes the time the process
+    was waiting for a core; its CPU time does not (it still includes a busy sibling
+    hyperthread's contention).
+    """
+    n_batches = max(1, n_steps // batch)
+    out = {name: np.empty(n_batches) for name in plants}
+    clock = time.thread_time_ns
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for b in range(n_batches):
+            for name, plant in plants.items():
+                t0 = clock()
+                for k in range(b * batch, (b + 1) * batch):
+                    step(plant, k)
+                out[name][b] = (clock() - t0) * 1e-9 / batch
+    finally:
+        if was_enabled:
+            gc.enable()
+    return out
+
+
 def bench_steps(
     grid: Grid,
     theta: Theta,
@@ -308,6 +335,7 @@ def bench_steps(
             for k in range(warmup):
                 warm(p, k)
         timed = _interleaved(plants, step, n_steps)
+        cpu = _interleaved_cpu(plants, step, n_steps)
         read_phi = _interleaved(
             plants, lambda p, k, step=step: (step(p, k), p.phi), min(n_steps, 1000)
         )
@@ -322,6 +350,7 @@ def bench_steps(
                     extra["contact_range"] = (int(min(contacts)), int(max(contacts)))
             phi_times = read_phi[name][0]
             row = _row(grid, mode, samples, phi_times, setup[name], version=name, note=note)
+            extra["cpu"] = summarise(cpu[name])
             rows.append({**row, **extra})
     return rows
 
@@ -599,12 +628,17 @@ def markdown_steps(rows: list[dict[str, Any]]) -> str:
     head = (
         "| reading | grid | mode | version | contact nodes | active-set iters "
         "| median µs/step | IQR µs | p99 µs | before ÷ after (median) | sim s / wall s "
-        "| + read φ, median µs |\n"
-        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "| + read φ, median µs | CPU µs/step, median (IQR) | before ÷ after (CPU) |\n"
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     )
     lines = [head]
     before = {
         (r["reading"], r["grid_name"], r["mode"]): r["step"]["median_us"]
+        for r in rows
+        if r["version"] == "before"
+    }
+    before_cpu = {
+        (r["reading"], r["grid_name"], r["mode"]): r["cpu"]["median_us"]
         for r in rows
         if r["version"] == "before"
     }
@@ -616,13 +650,19 @@ def markdown_steps(rows: list[dict[str, Any]]) -> str:
         iters = f"{r['iterations']:.2f}" if "iterations" in r else "–"
         ref = before.get((r["reading"], r["grid_name"], r["mode"]))
         ratio = f"{ref / s['median_us']:.1f}×" if ref and r["version"] != "before" else ""
+        c = r["cpu"]
+        ref_cpu = before_cpu.get((r["reading"], r["grid_name"], r["mode"]))
+        ratio_cpu = (
+            f"{ref_cpu / c['median_us']:.1f}×" if ref_cpu and r["version"] != "before" else ""
+        )
         g = r["grid"]
         lines.append(
             f"| {r['reading']} | {g['nx']}×{g['ny']}×{g['nz']} = {g['nodes']} "
             f"| {r['mode']} | {r['version']} | {contact} | {iters} | {s['median_us']:.1f} "
             f"| {s['iqr_us']:.1f} ({s['q1_us']:.1f}–{s['q3_us']:.1f}) | {s['p99_us']:.1f} "
             f"| {ratio} | {r['realtime_factor_median']:.0f}× "
-            f"| {r['step_and_read_phi']['median_us']:.1f} |"
+            f"| {r['step_and_read_phi']['median_us']:.1f} "
+            f"| {c['median_us']:.1f} ({c['q1_us']:.1f}–{c['q3_us']:.1f}) | {ratio_cpu} |"
         )
     return "\n".join(lines)
 
