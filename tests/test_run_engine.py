@@ -13,8 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from catchctl.core.commands import DepthCommand, ForceCommand
 from catchctl.core.progress import Progress
-from catchctl.devices.protocol import DepthCommand, ForceCommand
 from catchctl.devices.safety import GuardedStation, SafetyLimits
 from catchctl.errors import DeviceError, InputError, SafetyStop, Terminated
 from catchctl.runtime.engine import RETRACT_RECORD_S, FrameList, RunOutcome, close_log, run_plan
