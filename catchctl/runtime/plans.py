@@ -22,7 +22,7 @@ end of the log. Messages (``Msg.command``, ``Msg.args``):
     Hand data to the subscribers: ``(stream, *values)`` calls ``on_<stream>(*values)``
     on each (``frame``, ``control``, ``command``).
 ``move``
-    Send a :class:`~catchctl.devices.protocol.DepthCommand` or ``ForceCommand``.
+    Send a :class:`~catchctl.core.commands.DepthCommand` or ``ForceCommand``.
 ``wait``
     Advance the station to time ``t`` (the simulator integrates, a rig sleeps).
 ``unstage``
@@ -57,7 +57,6 @@ __all__ = [
 ]
 
 STAGE, READ, RECORD, MOVE, WAIT, UNSTAGE = "stage", "read", "record", "move", "wait", "unstage"
-
 
 
 class Msg(tuple):
