@@ -7,9 +7,7 @@ input.
 
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -25,6 +23,7 @@ from catchctl.errors import (
 )
 from catchctl.runtime.config_checks import check_ranges
 from catchctl.runtime.devices_config import DevicesCheckConfig
+from catchctl.runtime.materials_config import MaterialsConfig
 from catchctl.runtime.press_config import PressConfig
 from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 
@@ -45,16 +44,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-MaterialFiles = Annotated[
-    list[Path] | None,
-    typer.Option(
-        "--material-file",
-        help="Extra material TOML file(s); their materials join the library.",
-        metavar="FILE",
-    ),
-]
-
-
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"catchctl {catchctl.__version__}")
@@ -70,54 +59,26 @@ def _root(
     """Experiment runner for compliant robotic pressing of viscoelastic objects."""
 
 
-@app.command("materials", **command_kwargs("catchctl materials", "catchctl materials --json"))
-@user_errors
-def materials_cmd(
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
-    material_file: MaterialFiles = None,
-) -> None:
+def _materials(values: dict[str, Any], as_json: bool) -> None:
     """List the material library with θ = (ε, a1, a2, λ) and the safe limits."""
+    from catchctl.commands.materials_output import echo_materials
     from catchctl.materials import load_catalogue
 
-    cat = load_catalogue(material_file or [])
-    rows = []
-    for m in cat.materials.values():
-        rows.append(
-            {
-                "name": m.name,
-                "aliases": list(m.aliases),
-                "description": m.description,
-                "theta": m.theta.to_dict(),
-                "face_stiffness_n_mm3": m.face_stiffness,
-                "max_force_n": m.limits.max_force_n,
-                "max_depth_mm": m.limits.max_depth_mm,
-                "target_force_n": m.limits.target_force_n,
-                "sample_mm": [m.sample.width_mm, m.sample.height_mm, m.sample.thickness_mm],
-                "source": m.source,
-            }
+    cfg = config_from_cli(MaterialsConfig, values)
+    echo_materials(load_catalogue(list(cfg.material_files)), as_json)
+
+
+materials_cmd = app.command(
+    "materials", **command_kwargs("catchctl materials", "catchctl materials --json")
+)(
+    user_errors(
+        config_command(
+            MaterialsConfig,
+            _materials,
+            extra=[(flag("as_json", "--json", "Print JSON."), "material_files")],
         )
-    if as_json:
-        typer.echo(json.dumps({"units": _units(), "materials": rows}, indent=2))
-        return
-    head = (
-        f"{'material':<15} {'eps mm2/s':>10} {'a1':>10} {'a2':>10} {'lambda 1/s':>10} "
-        f"{'K N/mm3':>9} {'Fmax N':>7} {'dmax mm':>8} {'F* N':>5}  aliases"
     )
-    typer.echo(head)
-    for r in rows:
-        th = r["theta"]
-        typer.echo(
-            f"{r['name']:<15} {th['epsilon']:>10.4g} {th['a1']:>10.4g} {th['a2']:>10.4g} "
-            f"{th['lambda']:>10.4g} {r['face_stiffness_n_mm3']:>9.4g} {r['max_force_n']:>7.3g} "
-            f"{r['max_depth_mm']:>8.3g} {r['target_force_n']:>5.3g}  {', '.join(r['aliases'])}"
-        )
-    typer.echo("units: mm, N, s (a1 in mm^3/(N s), a2 in mm^3/N, K = static face stiffness)")
-
-
-def _units() -> dict[str, str]:
-    from catchctl.units import UNITS
-
-    return UNITS
+)
 
 
 def _simulate(values: dict[str, Any], as_json: bool) -> None:
@@ -154,34 +115,6 @@ simulate_cmd = app.command(
 
 
 _JSON_SUMMARY = flag("as_json", "--json", "Print the summary as JSON.")
-
-
-def _echo_press(s: dict[str, Any], run_dir: Path) -> None:
-    """A press's summary on stdout: the settings, one row per sample time, where it went."""
-    typer.echo(
-        f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
-        f"gains {s['gains']}, θ̂ from {s['theta_source']}"
-    )
-    typer.echo(
-        f"{'t (s)':>6} {'F (N)':>8} {'FTE (N)':>8} {'CDE':>7} {'dist mm':>8} {'area mm2':>9}"
-        f" {'FTE_true N':>10} {'CDE_true':>8}"
-    )
-    for row in s["samples"]:
-        if not row["available"]:
-            typer.echo(f"{row['t_s']:>6g}   (not reached)")
-            continue
-        true = ""
-        if "fte_true_n" in row:
-            true = f" {row['fte_true_n']:>10.3f} {row['cde_true']:>8.3f}"
-        typer.echo(
-            f"{row['t_s']:>6g} {row['force_n']:>8.3f} {row['fte_n']:>8.3f} "
-            f"{row['cde']:>7.3f} {row['cde_dist_mm']:>8.4f} {row['cde_area_mm2']:>9.3f}{true}"
-        )
-    typer.echo(
-        "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
-        f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}"
-    )
-    typer.echo(f"log, report and summary: {run_dir}")
 
 
 def _press(values: dict[str, Any], as_json: bool) -> None:

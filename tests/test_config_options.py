@@ -29,12 +29,20 @@ from catchctl.runtime.analyze_config import AnalyzeConfig
 from catchctl.runtime.calibrate_config import CalibrateConfig, check_calibrate_config
 from catchctl.runtime.config_checks import check_ranges
 from catchctl.runtime.devices_config import DevicesCheckConfig
+from catchctl.runtime.materials_config import MaterialsConfig
 from catchctl.runtime.press_config import PressConfig
 from catchctl.runtime.simulate_config import SimulateConfig
 
 CONFIGS = (PressConfig, CalibrateConfig)
 """The configs a batch worker receives."""
-COMMANDS = (*CONFIGS, SimulateConfig, AnalyzeConfig, BatchConfig, DevicesCheckConfig)
+COMMANDS = (
+    *CONFIGS,
+    SimulateConfig,
+    AnalyzeConfig,
+    BatchConfig,
+    DevicesCheckConfig,
+    MaterialsConfig,
+)
 """The configs that define a command's options."""
 
 
