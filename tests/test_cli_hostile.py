@@ -491,4 +491,5 @@ def test_sigterm_on_calibrate_closes_the_run_log_and_writes_no_calibration(tmp_p
     assert not (tmp_path / "out" / "calibration-nano-foam.toml").exists()
     [log_path] = list((tmp_path / "out").glob("cal-*/run.mcap"))
     log = open_run(log_path)
-    assert log.is_complete and log.stop_reason == "interrupted (SIGTERM)"
+    # the one run engine words a calibrate's stop as it words a press's
+    assert log.is_complete and log.stop_reason == "interrupted (SIGTERM): retracted and stopped"
