@@ -316,7 +316,30 @@ def _loads(
     exponent: np.ndarray,
     moments: bool = False,
 ) -> np.ndarray:
-    """The loads (K, size); with ``moments`` also the tilt loads, (K, 3, size).
+    """The loads (K, size); with ``moments`` also the tilt loads, (K, 3, size): the
+    compiled twin of :func:`_loads_numpy` (``cell_kernel.edge_loads``), which the fit
+    calls ~10 times a frame (issue 14)."""
+    # imported on first use: reading a log or a calibration needs no numba
+    from catchctl.sensing.cell_kernel import edge_loads
+
+    c = np.ascontiguousarray(centre_mm, dtype=float)
+    lm = np.ascontiguousarray(shape, dtype=float)
+    m1 = np.asarray(exponent, dtype=float) + 1.0
+    v = edge_loads(region.start, region.edge, c, lm, m1, _GX, _GW, moments)
+    if not moments:
+        return v[:, 0] @ region.gather
+    return v @ region.gather
+
+
+def _loads_numpy(
+    region: _Region,
+    centre_mm: np.ndarray,
+    shape: np.ndarray,
+    exponent: np.ndarray,
+    moments: bool = False,
+) -> np.ndarray:
+    """The loads (K, size); with ``moments`` also the tilt loads, (K, 3, size): numpy,
+    the reference the compiled :func:`_loads` is tested against.
 
     ``shape`` (K, 2, 2) is lower triangular with a positive diagonal: it maps the
     contact ellipse ``|L (x − c)| ≤ 1`` onto the unit disc, where the radial formula of
