@@ -477,3 +477,20 @@ def test_wrong_field_shape_is_refused(layout, grid):
         model.taxel_forces(np.zeros((3, 3)))
     with pytest.raises(InputError, match="shape"):
         resultant_force(np.zeros((3, 3)), grid)
+
+
+def test_weights_are_shared_by_models_on_the_same_layout_and_grid(layout):
+    """A second model on the same layout and grid reuses the first one's weights (a
+    press builds two), and they equal weights built afresh; another grid gets its own."""
+    from catchctl.sensing import sensor_model as sm
+
+    grid = rectangle_grid(10.0, 40.0, 36.0, 4, 15, 15)
+    a = SensorModel(layout, grid, noise_n=0.1)
+    b = SensorModel(layout, grid, threshold_n=0.05)
+    wa, wb = a.force_weights((0.3, -0.2)), b.force_weights((0.3, -0.2))
+    assert wa is wb and a.displacement_weights((0.3, -0.2)) is b.displacement_weights((0.3, -0.2))
+    fresh = a._build_force_weights(np.array([0.3, -0.2]))
+    assert (abs(fresh - wa)).max() == 0.0
+    other = SensorModel(layout, rectangle_grid(10.0, 40.0, 36.0, 4, 17, 17))
+    assert other.force_weights((0.3, -0.2)).shape[1] == 17 * 17
+    assert sm._SHARED_WEIGHTS  # the cache is the module's, not the instance's

@@ -49,6 +49,10 @@ from catchctl.sensing.layout import clip_polygon, voronoi_cells
 __all__ = ["SensorModel", "frame_times", "resultant_force"]
 
 _MAX_CACHED_CENTRES = 8
+# Weights by (positions, lattice, mask, centre), shared by every model in the process.
+# The matrices are never modified in place, so sharing them is safe.
+_MAX_SHARED_WEIGHTS = 16
+_SHARED_WEIGHTS: dict[tuple[object, ...], tuple[sparse.csr_array, sparse.csr_array]] = {}
 _Y_LO, _Y_HI = np.array([-1.0, 0.0]), np.array([1.0, 0.0])
 _Z_LO, _Z_HI = np.array([0.0, -1.0]), np.array([0.0, 1.0])
 
@@ -235,9 +239,40 @@ class SensorModel:
                 raise InputError(f"fingertip centre must be finite, got {centre_yz!r}")
             if len(self._weights) >= _MAX_CACHED_CENTRES:
                 self._weights.pop(next(iter(self._weights)))
-            c = np.array(key)
-            hit = (self._build_force_weights(c), self._build_displacement_weights(c))
+            hit = self._shared_weights(key)
             self._weights[key] = hit
+        return hit
+
+    def _weights_key(self, centre: tuple[float, float]) -> tuple[object, ...]:
+        """What the weights depend on: the taxel positions, the face lattice and mask."""
+        yp, zp, hy, hz = self._lattice
+        pos = np.ascontiguousarray(self.layout.positions_mm, dtype=float)
+        mask = np.ascontiguousarray(self.grid.mask)
+        return (
+            pos.tobytes(),
+            yp.tobytes(),
+            zp.tobytes(),
+            hy,
+            hz,
+            mask.shape,
+            mask.tobytes(),
+            centre,
+        )
+
+    def _shared_weights(
+        self, centre: tuple[float, float]
+    ) -> tuple[sparse.csr_array, sparse.csr_array]:
+        """The weights from the cache shared by all models (a press builds the
+        simulator's and its reference's on the same layout and grid: ~0.1 s each,
+        issue 14), built on a miss."""
+        key = self._weights_key(centre)
+        hit = _SHARED_WEIGHTS.get(key)
+        if hit is None:
+            if len(_SHARED_WEIGHTS) >= _MAX_SHARED_WEIGHTS:
+                _SHARED_WEIGHTS.pop(next(iter(_SHARED_WEIGHTS)))
+            c = np.array(centre)
+            hit = (self._build_force_weights(c), self._build_displacement_weights(c))
+            _SHARED_WEIGHTS[key] = hit
         return hit
 
     def _to_columns(
