@@ -119,16 +119,11 @@ class _Trace:
         self.recorder: RunRecorder | None = None
         self.frame_period_s = 0.0
         self.crosstalk = 0.0  # the fingertip model's, for the measured sub-taxel area
+        self._last_reference: tuple[float, tuple[Any, ...]] | None = None
 
     def on_frame(self, frame: SensorFrame) -> None:
         target = self.controller.targets.profile(frame.t)
-        ref = self.controller.planner.plan(target)
-        force = self.sensor.taxel_forces(ref.face_traction).astype(np.float32)
-        active = force > self.sensor.threshold_n
-        defo = self.sensor.taxel_displacements(ref.face).astype(np.float32)
-        # the reference's contact area on the grid: the definition of the plant's truth
-        grid = self.sensor.grid
-        area = float(np.count_nonzero(ref.contact & grid.mask) * grid.cell_area)
+        ref, defo, active, area, force = self._reference(target)
         # both lists together, so that an interrupt cannot leave them of unequal length
         self.frames.append(frame)
         self.reference.append((target, defo, active, area, force))
@@ -146,6 +141,25 @@ class _Trace:
                 point_activated=active,
                 point_force=force,
             )
+
+    def _reference(self, target: float) -> tuple[Any, np.ndarray, np.ndarray, float, np.ndarray]:
+        """The planner's reference of ``target`` on the taxels: (plan, deformation,
+        activation, grid contact area, taxel forces). The plan is a function of the
+        target alone, so a target held from the last frame (a step profile's plateau:
+        most of a press) reuses it instead of planning and sampling it again."""
+        last = self._last_reference
+        if last is not None and last[0] == target:
+            return last[1]
+        ref = self.controller.planner.plan(target)
+        force = self.sensor.taxel_forces(ref.face_traction).astype(np.float32)
+        active = force > self.sensor.threshold_n
+        defo = self.sensor.taxel_displacements(ref.face).astype(np.float32)
+        # the reference's contact area on the grid: the definition of the plant's truth
+        grid = self.sensor.grid
+        area = float(np.count_nonzero(ref.contact & grid.mask) * grid.cell_area)
+        out = (ref, defo, active, area, force)
+        self._last_reference = (target, out)
+        return out
 
     def on_control(self, out: ControlOutput) -> None:
         self.controls.append(out)
