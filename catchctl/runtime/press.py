@@ -230,6 +230,19 @@ class _Trace:
         )
         return np.interp(np.arange(m), k, fitted)
 
+    def _hull_areas(self) -> np.ndarray:
+        """The hull area of each frame's activated taxels; a set of activated taxels
+        seen before (most frames of a held force) reuses its hull."""
+        seen: dict[bytes, float] = {}
+        out = np.empty(len(self.frames))
+        for k, x in enumerate(self.frames):
+            active = np.asarray(x.activated, dtype=bool)
+            key = active.tobytes()
+            if key not in seen:
+                seen[key] = hull_area(self.yz[active])
+            out[k] = seen[key]
+        return out
+
     def arrays(self) -> PressTrace:
         from catchctl.analysis.press_report import PressTrace
 
@@ -243,7 +256,7 @@ class _Trace:
             frame_t=np.array([x.t for x in f]),
             force_n=np.array([x.resultant_force for x in f]),
             ee_depth_mm=np.array([x.ee_depth for x in f]),
-            hull_area_mm2=np.array([hull_area(self.yz[x.activated]) for x in f]),
+            hull_area_mm2=self._hull_areas(),
             subtaxel_area_mm2=self._drawn_area(tri, taxel_force, areas, self.crosstalk),
             true_force_n=None if truth is None else truth.force_n,
             true_area_mm2=None if truth is None else truth.area_mm2,
