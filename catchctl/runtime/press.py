@@ -119,16 +119,11 @@ class _Trace:
         self.recorder: RunRecorder | None = None
         self.frame_period_s = 0.0
         self.crosstalk = 0.0  # the fingertip model's, for the measured sub-taxel area
+        self._last_reference: tuple[float, tuple[Any, ...]] | None = None
 
     def on_frame(self, frame: SensorFrame) -> None:
         target = self.controller.targets.profile(frame.t)
-        ref = self.controller.planner.plan(target)
-        force = self.sensor.taxel_forces(ref.face_traction).astype(np.float32)
-        active = force > self.sensor.threshold_n
-        defo = self.sensor.taxel_displacements(ref.face).astype(np.float32)
-        # the reference's contact area on the grid: the definition of the plant's truth
-        grid = self.sensor.grid
-        area = float(np.count_nonzero(ref.contact & grid.mask) * grid.cell_area)
+        ref, defo, active, area, force = self._reference(target)
         # both lists together, so that an interrupt cannot leave them of unequal length
         self.frames.append(frame)
         self.reference.append((target, defo, active, area, force))
@@ -146,6 +141,25 @@ class _Trace:
                 point_activated=active,
                 point_force=force,
             )
+
+    def _reference(self, target: float) -> tuple[Any, np.ndarray, np.ndarray, float, np.ndarray]:
+        """The planner's reference of ``target`` on the taxels: (plan, deformation,
+        activation, grid contact area, taxel forces). The plan is a function of the
+        target alone, so a target held from the last frame (a step profile's plateau:
+        most of a press) reuses it instead of planning and sampling it again."""
+        last = self._last_reference
+        if last is not None and last[0] == target:
+            return last[1]
+        ref = self.controller.planner.plan(target)
+        force = self.sensor.taxel_forces(ref.face_traction).astype(np.float32)
+        active = force > self.sensor.threshold_n
+        defo = self.sensor.taxel_displacements(ref.face).astype(np.float32)
+        # the reference's contact area on the grid: the definition of the plant's truth
+        grid = self.sensor.grid
+        area = float(np.count_nonzero(ref.contact & grid.mask) * grid.cell_area)
+        out = (ref, defo, active, area, force)
+        self._last_reference = (target, out)
+        return out
 
     def on_control(self, out: ControlOutput) -> None:
         self.controls.append(out)
@@ -216,6 +230,19 @@ class _Trace:
         )
         return np.interp(np.arange(m), k, fitted)
 
+    def _hull_areas(self) -> np.ndarray:
+        """The hull area of each frame's activated taxels; a set of activated taxels
+        seen before (most frames of a held force) reuses its hull."""
+        seen: dict[bytes, float] = {}
+        out = np.empty(len(self.frames))
+        for k, x in enumerate(self.frames):
+            active = np.asarray(x.activated, dtype=bool)
+            key = active.tobytes()
+            if key not in seen:
+                seen[key] = hull_area(self.yz[active])
+            out[k] = seen[key]
+        return out
+
     def arrays(self) -> PressTrace:
         from catchctl.analysis.press_report import PressTrace
 
@@ -229,7 +256,7 @@ class _Trace:
             frame_t=np.array([x.t for x in f]),
             force_n=np.array([x.resultant_force for x in f]),
             ee_depth_mm=np.array([x.ee_depth for x in f]),
-            hull_area_mm2=np.array([hull_area(self.yz[x.activated]) for x in f]),
+            hull_area_mm2=self._hull_areas(),
             subtaxel_area_mm2=self._drawn_area(tri, taxel_force, areas, self.crosstalk),
             true_force_n=None if truth is None else truth.force_n,
             true_area_mm2=None if truth is None else truth.area_mm2,
