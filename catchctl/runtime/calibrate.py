@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -69,6 +70,7 @@ from catchctl.identification.face_only import (
     reconstruction_bias,
     traction_inverse,
 )
+from catchctl.identification.fingertip_inverse import FingertipInverse
 from catchctl.identification.layer_fit import (
     LayerFit,
     LayerRowBlock,
@@ -102,6 +104,7 @@ from catchctl.runtime.plausible import check_material
 from catchctl.runtime.run_loop import ProgressLines
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded
+from catchctl.sensing.presets import FingertipParams
 from catchctl.sensing.sensor_model import SensorModel
 
 __all__ = [
@@ -772,13 +775,21 @@ def identify(
     force_source: str = "taxels",
     filter_rate: float = DEFAULT_FILTER_RATE,
     block_s: float = DEFAULT_BLOCK_S,
+    fingertip: FingertipParams | None = None,
 ) -> Identification:
     """Estimate θ from stacked runs (no I/O).
+
+    ``fingertip``: the preset the runs were recorded with; its linear dynamics (skin
+    creep, crosstalk) are inverted on the taxel forces before anything else
+    (identification/fingertip_inverse.py).
 
     Raises
     ------
     CalibrationError
         Runs on different grids, a field channel asked of runs without it, too little data.
+    InputError
+        A noisy full field (declared ``field_noise_mm`` > 0) under the face-traction
+        reading, whose linear observer has no correction for it.
     """
     if not runs:
         raise CalibrationError("no runs to identify from")
@@ -797,11 +808,20 @@ def identify(
         raise CalibrationError(
             f"{missing.path}: no full-field channel in this run; use --channel face"
         )
+    if channel == "field" and material.contact_layer_mm is None and field_noise_variance(runs) > 0:
+        # the linear observer's rows have no errors-in-variables term for a noisy field;
+        # uncorrected, 1 µm makes θ̂ ~90 % low (docs/calibration.md §10)
+        raise InputError(
+            "a noisy full field (field noise > 0) needs the contact-layer reading: the "
+            "face-traction reading's observer has no field-noise correction"
+        )
     forces = [np.array([f.taxel_force for f in r.window_frames()]) for r in runs]
     active = [np.array([f.activated for f in r.window_frames()]) for r in runs]
     if any(f.shape[0] < 10 for f in forces):
         raise CalibrationError("a run has fewer than 10 frames in its identification window")
     noise_var = estimate_taxel_noise(np.concatenate(forces), np.concatenate(active))
+    if fingertip is not None:
+        runs, noise_var = _invert_fingertip(runs, fingertip, noise_var)
     timings: dict[str, float] = {}
     if channel == "field":
         if material.contact_layer_mm is not None:
@@ -810,6 +830,24 @@ def identify(
             )
         return _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
     return _identify_face(runs, material, noise_var, block_s, timings)
+
+
+def _invert_fingertip(
+    runs: Sequence[RunData], fingertip: FingertipParams, noise_var: float
+) -> tuple[list[RunData], float]:
+    """The runs with the fingertip's creep and crosstalk undone on every frame, and the
+    reading noise's variance after that (measured on the readings themselves, where it
+    is white; the unmixing's gain applied, the creep's inverse has unit gain where the
+    regression filters work)."""
+    inverse = FingertipInverse(fingertip, runs[0].layout)
+    if not inverse.active:
+        return list(runs), noise_var
+    # replayed runs are taken as they were recorded: their log's fingertip may not be
+    # this one (docs/calibration.md §10)
+    out = [
+        r if r.replayed else dataclasses.replace(r, frames=inverse.correct(r.frames)) for r in runs
+    ]
+    return out, noise_var * inverse.noise_gain()
 
 
 def _identify_field(
@@ -1514,7 +1552,9 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     runs.extend(replays)
     t0 = time.perf_counter()
     try:
-        ident = identify(runs, material, channel, cfg.force_source, cfg.filter_rate, cfg.block_s)
+        ident = identify(
+            runs, material, channel, cfg.force_source, cfg.filter_rate, cfg.block_s, tip
+        )
     except KeyboardInterrupt as exc:
         exc.add_note(
             f"calibrate interrupted while identifying: {len(runs)} complete run log(s) are "
