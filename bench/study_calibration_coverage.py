@@ -129,16 +129,16 @@ def field_noise_reps(name, reps, noise_mm, duration):
                 )
             runs.append(_run_data(i, program, noisy, station, mat, noise_mm))
         out.append(_identify_or_fail(runs, mat, "field"))
-        print(f"{name} seed {seed}: {out[-1].get('error', out[-1].get('failed'))}", file=sys.stderr)
+        print(json.dumps({"material": name, "seed": seed, **out[-1]}), file=sys.stderr, flush=True)
     return out
 
 
-def fingertip_reps(name, reps, preset, duration):
+def fingertip_reps(name, reps, preset, duration, first_seed=0):
     """Contact face on a fingertip preset: ``reps`` complete simulated calibrations."""
     mat = load_catalogue().get(name)
     tip = load_fingertip(preset)
     out = []
-    for seed in range(reps):
+    for seed in range(first_seed, first_seed + reps):
         cfg = SimulatorConfig(fingertip=tip, seed=seed, **COARSE)
         station = SimulatedStation(mat, cfg)
         runs = []
@@ -146,7 +146,7 @@ def fingertip_reps(name, reps, preset, duration):
             program = make_program(kind, mat, duration, tip.rate_hz, seed=seed + i)
             runs.append(_run_data(i, program, run_excitation(station, program), station, mat))
         out.append(_identify_or_fail(runs, mat, "face", tip))
-        print(f"{name} seed {seed}: {out[-1].get('error', out[-1].get('failed'))}", file=sys.stderr)
+        print(json.dumps({"material": name, "seed": seed, **out[-1]}), file=sys.stderr, flush=True)
     return out
 
 
@@ -210,6 +210,7 @@ def main() -> None:
     ap.add_argument("--channel", default="field", help="ablate: field or face")
     ap.add_argument("--grid", default="coarse", choices=("coarse", "default"))
     ap.add_argument("--seed", type=int, default=0, help="ablate: the seed")
+    ap.add_argument("--first-seed", type=int, default=0, help="fingertip: seeds from here")
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--noise-mm", type=float, default=0.001)
     ap.add_argument("--preset", default="px6ax-realistic")
@@ -246,7 +247,7 @@ def main() -> None:
         if a.study == "field-noise":
             res = field_noise_reps(name, a.reps, a.noise_mm, duration)
         else:
-            res = fingertip_reps(name, a.reps, a.preset, duration)
+            res = fingertip_reps(name, a.reps, a.preset, duration, a.first_seed)
         table[name] = {"reps": res, "wall_s": time.perf_counter() - t1}
         print(_row(name, res), flush=True)
     wall = time.perf_counter() - t0

@@ -261,20 +261,47 @@ def test_an_unknown_fingertip_is_one_line_and_exit_2(app, tmp_path):
 
 
 def test_the_sensor_effects_the_estimator_does_not_model_are_named():
+    """Creep and crosstalk are inverted, latency, jitter and drops are in the stamps:
+    none is named. A drift beyond the measured one and a reading near full scale are."""
+    import dataclasses
+
+    import numpy as np
+
     from catchctl.runtime.calibrate import _unmodelled_sensor_effects
     from catchctl.sensing.presets import load_fingertip
 
-    assert _unmodelled_sensor_effects(load_fingertip("white-noise")) == []
-    assert _unmodelled_sensor_effects(load_fingertip("ideal")) == []
-    named = " ".join(_unmodelled_sensor_effects(load_fingertip("px6ax-realistic")))
-    for what in ("skin creep", "latency", "crosstalk", "drift"):
-        assert what in named
+    for name in ("white-noise", "ideal", "px6ax-realistic"):
+        assert _unmodelled_sensor_effects(load_fingertip(name)) == []
+    tip = load_fingertip("px6ax-realistic")
+    drifting = dataclasses.replace(tip, drift_n_per_sqrt_s=0.01)
+    assert "baseline drift (0.01 N/√s" in " ".join(_unmodelled_sensor_effects(drifting))
+
+    class _Frame:
+        taxel_force = np.array([0.0, tip.saturation_n - tip.offset_mean_n])
+
+    class _Run:
+        replayed = False
+        frames = (_Frame(),)
+
+    assert "saturation" in " ".join(_unmodelled_sensor_effects(tip, [_Run()]))
 
 
-def test_a_realistic_fingertip_is_not_trustworthy_and_says_why(app, tmp_path):
-    """Skin creep, latency, crosstalk and drift bias θ̂ beyond its intervals (measured on
-    nano-foam's default calibration: a1 +2.7 % against ±1.4 %): nothing is written."""
-    res = _run(app, "--out", str(tmp_path), "--fingertip", "px6ax-realistic", *FAST)
+def test_a_realistic_fingertip_run_blames_nothing_it_models(app, tmp_path):
+    """px6ax-realistic on the full field: with the fingertip's creep and crosstalk
+    inverted the 95 % intervals hold the simulator's θ and h (measured uninverted: a1
+    +2.7 % against ±1.4 % on the default calibration); the run is not trustworthy only
+    because its intervals are wider than 10 %, and it says that, not that the fingertip
+    is unmodelled. Nothing is written."""
+    res = _run(app, "--out", str(tmp_path), "--fingertip", "px6ax-realistic", "--json", *FAST)
     assert res.exit_code == 4
-    assert "the fingertip (px6ax-realistic) has skin creep" in res.stdout
+    summary = json.loads(res.stdout)
+    assert not summary["trustworthy"]
+    verdict = " ".join(summary["verdict"])
+    assert "is wider" in verdict and "the fingertip (" not in verdict
+    for name, true in summary["true_theta"].items():
+        assert abs(summary["theta"][name] - true) <= summary["halfwidth_95"][name], name
+    from catchctl.materials import load_catalogue
+
+    h = load_catalogue().get("nano-foam").contact_layer_mm
+    assert abs(summary["contact_layer_mm"] - h) <= summary["contact_layer_halfwidth_95"]
     assert not list(tmp_path.glob("calibration-*.toml"))

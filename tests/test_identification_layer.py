@@ -210,3 +210,16 @@ def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     true = mat.theta.as_array()
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
     assert np.all(np.abs(ident.theta[:3] / true[:3] - 1) < 0.15)
+
+
+def test_a_noisy_full_field_is_refused_under_the_face_traction_reading():
+    """The traction reading's linear observer has no field-noise correction: a run that
+    declares camera noise is bad input (one line), not a silently 90 % low θ̂."""
+    from catchctl.errors import InputError
+
+    mat = load_catalogue(reading="traction").get("nano-foam")
+    cfg = SimulatorConfig(field_channel=True, quantum_n=0.0, **COARSE)
+    runs = _simulated_runs(mat, cfg, ("multisine",), 1.0, 60.0)
+    runs = [dataclasses.replace(r, field_noise_mm=0.001) for r in runs]
+    with pytest.raises(InputError, match="needs the contact-layer reading"):
+        identify(runs, mat, "field", "taxels")

@@ -1268,19 +1268,37 @@ def _identify_face(
     )
 
 
-def _unmodelled_sensor_effects(tip: Any) -> list[str]:
-    """The fingertip's effects that the regression rows and the face fit do not model."""
+_MEASURED_DRIFT_N_PER_SQRT_S = 0.001
+"""The largest baseline drift whose cost the coverage studies measured inside the
+intervals (px6ax-realistic's; docs/calibration.md §10)."""
+
+
+def _unmodelled_sensor_effects(tip: Any, runs: Sequence[RunData] = ()) -> list[str]:
+    """The fingertip's effects that the estimators do not model and whose cost no study
+    has measured inside the intervals.
+
+    Modelled: skin creep and crosstalk are inverted (fingertip_inverse.py); latency,
+    jitter and dropped frames are uneven sample times, taken from the frames' stamps;
+    the offsets are tared; noise and quantisation are the regressors' noise model. Not
+    modelled: the baseline's drift (measured to cost nothing beyond the intervals up to
+    :data:`_MEASURED_DRIFT_N_PER_SQRT_S`) and saturation, which no linear operation
+    undoes (named when a reading of these runs comes within a baseline of full scale).
+    """
     out = []
-    if tip.creep_fraction > 0:
+    if tip.drift_n_per_sqrt_s > _MEASURED_DRIFT_N_PER_SQRT_S:
         out.append(
-            f"skin creep ({tip.creep_fraction:.0%} of its response over {tip.creep_tau_s:g} s)"
+            f"baseline drift ({tip.drift_n_per_sqrt_s:g} N/√s, beyond the "
+            f"{_MEASURED_DRIFT_N_PER_SQRT_S:g} N/√s whose cost was measured)"
         )
-    if tip.latency_s > 0:
-        out.append(f"a latency of {tip.latency_s * 1e3:g} ms")
-    if tip.crosstalk > 0:
-        out.append(f"crosstalk to the neighbours ({tip.crosstalk:.0%})")
-    if tip.drift_n_per_sqrt_s > 0:
-        out.append(f"baseline drift ({tip.drift_n_per_sqrt_s:g} N/√s)")
+    peak = max(
+        (float(np.max(f.taxel_force)) for r in runs if not r.replayed for f in r.frames),
+        default=-math.inf,
+    )
+    if peak + tip.offset_mean_n + 3.0 * tip.offset_sd_n >= tip.saturation_n:
+        out.append(
+            f"saturation (a taxel read {peak:.3g} N, within its baseline of the "
+            f"{tip.saturation_n:g} N full scale)"
+        )
     return out
 
 
@@ -1564,14 +1582,14 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     timings["identify_s"] = time.perf_counter() - t0
     trustworthy, verdict = _verdict(ident, cfg.rel_tol)
     if tip is not None and cfg.runs > 0:
-        unmodelled = _unmodelled_sensor_effects(tip)
+        unmodelled = _unmodelled_sensor_effects(tip, runs)
         if unmodelled:
             trustworthy = False
             verdict.append(
                 f"the fingertip ({tip.name}) has "
                 + ", ".join(unmodelled)
-                + ": the estimator takes the taxel force as instantaneous and local, so "
-                "these bias θ̂ beyond its intervals (docs/calibration.md §10)"
+                + ": the estimator does not model it, and its cost to θ̂ is not in the "
+                "intervals (docs/calibration.md §10)"
             )
     true = next((r.true_theta for r in runs if r.true_theta), None)
     true_theta = None if true is None else np.array([float(true[k]) for k in PARAM_NAMES])
