@@ -820,16 +820,36 @@ def identify(
     if any(f.shape[0] < 10 for f in forces):
         raise CalibrationError("a run has fewer than 10 frames in its identification window")
     noise_var = estimate_taxel_noise(np.concatenate(forces), np.concatenate(active))
+    gate_n = None
     if fingertip is not None:
         runs, noise_var = _invert_fingertip(runs, fingertip, noise_var)
+        gate_n = _identification_gate(noise_var, fingertip)
     timings: dict[str, float] = {}
     if channel == "field":
         if material.contact_layer_mm is not None:
             return _identify_field_layer(
-                runs, force_source, filter_rate, block_s, noise_var, timings
+                runs, force_source, filter_rate, block_s, noise_var, timings, gate_n
             )
         return _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
     return _identify_face(runs, material, noise_var, block_s, timings)
+
+
+_GATE_SIGMAS = 4.0
+
+
+def _identification_gate(noise_var: float, fingertip: FingertipParams) -> float:
+    """Where the full field's rows read a tared taxel as unloaded, N: four standard
+    deviations of its reading noise (an unloaded taxel passes that in 6·10⁻⁵ of its
+    frames), or the fingertip's activation threshold when that is lower.
+
+    The activation threshold is a contact-detection setting (0.05 N on px6ax-realistic);
+    gating the rows there truncates the contact's rim, which cost a2 its interval
+    (±21 % against ±8 % at 0.02 N, docs/calibration.md §10). Tared readings are signed,
+    so a lower gate adds no clipped-noise bias; no gate at all lets the drift of the
+    unloaded taxels into the rows as uncorrected errors in variables (measured: a1
+    −1.0 % against ±0.3 %).
+    """
+    return min(fingertip.threshold_n, _GATE_SIGMAS * math.sqrt(max(noise_var, 0.0)))
 
 
 def _invert_fingertip(
@@ -1020,21 +1040,26 @@ def _identify_field_layer(
     block_s: float,
     noise_var: float,
     timings: dict[str, float],
+    gate_n: float | None = None,
 ) -> Identification:
-    """Full field under the contact-layer reading: θ and the layer ``h`` (layer_fit.py)."""
+    """Full field under the contact-layer reading: θ and the layer ``h`` (layer_fit.py).
+
+    ``gate_n``: read a taxel at or below this force as unloaded (default: the frames'
+    activation flags); the intervals' gate term compares with twice the gate.
+    """
     t0 = time.perf_counter()
     fit, _, (hist_t, hist) = _layer_full_field(
-        runs, force_source, filter_rate, block_s, 1, noise_var, online=True
+        runs, force_source, filter_rate, block_s, 1, noise_var, gate_n, online=True
     )
     timings["layer_fit_s"] = time.perf_counter() - t0
-    half, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 2, noise_var)
-    third, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 3, noise_var)
+    half, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 2, noise_var, gate_n)
+    third, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 3, noise_var, gate_n)
     statistical = fit.halfwidth.copy()
     # the layer's mode is faster than a 60 Hz frame rate: the sampling bias's order is
     # read off three rates instead of assumed to be two (batch.sampling_error)
     systematic = sampling_error(fit.theta, half.theta, third.theta)
     if force_source == "taxels":
-        gate = 2.0 * max(r.threshold_n for r in runs)
+        gate = 2.0 * (max(r.threshold_n for r in runs) if gate_n is None else gate_n)
         gated, _, _ = _layer_full_field(
             runs, force_source, filter_rate, block_s, 1, noise_var, gate
         )
@@ -1078,6 +1103,12 @@ def _identify_field_layer(
         fit.dof,
         "|θ̂(T) − θ̂(2T)|/(2^p − 1), its order p read off the rates T, 2T, 3T",
     )
+    if gate_n is not None and src == "taxels":
+        notes.append(
+            f"taxels gated at {gate_n:.3g} N (four standard deviations of the tared "
+            "reading noise), not at the fingertip's activation threshold, a contact-"
+            "detection setting that would truncate the contact's rim"
+        )
     declared = math.sqrt(field_noise_variance(runs))
     if declared > 0:
         notes.append(
