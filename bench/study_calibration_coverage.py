@@ -13,10 +13,14 @@ Run from the repository root::
     (0.005 N) and 0.01 N resolution (SensorModel) and white noise on every node of the
     field, declared to the estimator as the station would.
 ``fingertip``
-    The contact-face channel on the fingertip preset: every repetition is a complete
-    simulated calibration (SimulatedStation with the preset and its own seed: baselines,
-    drift, noise, clock jitter and drops all drawn anew), identified with the preset's
-    linear dynamics inverted (identification/fingertip_inverse.py).
+    The contact-face channel (``--channel field``: the full field) on the fingertip
+    preset: every repetition is a complete simulated calibration (SimulatedStation with
+    the preset and its own seed: baselines, drift, noise, clock jitter and drops all
+    drawn anew), identified with the preset's linear dynamics inverted
+    (identification/fingertip_inverse.py).
+``ablate``
+    One seed, one calibration per variant of the preset (:data:`ABLATIONS`), and the
+    preset as is identified without the inverse: what each effect costs.
 
 For each material the script prints one Markdown row: the largest error, the mean 95 %
 half-width and the coverage of ε, a1, a2, λ and h (the share of repetitions whose
@@ -133,19 +137,19 @@ def field_noise_reps(name, reps, noise_mm, duration):
     return out
 
 
-def fingertip_reps(name, reps, preset, duration, first_seed=0):
-    """Contact face on a fingertip preset: ``reps`` complete simulated calibrations."""
+def fingertip_reps(name, reps, preset, duration, first_seed=0, channel="face"):
+    """``channel`` on a fingertip preset: ``reps`` complete simulated calibrations."""
     mat = load_catalogue().get(name)
     tip = load_fingertip(preset)
     out = []
     for seed in range(first_seed, first_seed + reps):
-        cfg = SimulatorConfig(fingertip=tip, seed=seed, **COARSE)
+        cfg = SimulatorConfig(fingertip=tip, seed=seed, field_channel=channel == "field", **COARSE)
         station = SimulatedStation(mat, cfg)
         runs = []
         for i, kind in enumerate(KINDS):
             program = make_program(kind, mat, duration, tip.rate_hz, seed=seed + i)
             runs.append(_run_data(i, program, run_excitation(station, program), station, mat))
-        out.append(_identify_or_fail(runs, mat, "face", tip))
+        out.append(_identify_or_fail(runs, mat, channel, tip))
         print(json.dumps({"material": name, "seed": seed, **out[-1]}), file=sys.stderr, flush=True)
     return out
 
@@ -207,7 +211,7 @@ def _row(name, results):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", choices=("field-noise", "fingertip", "ablate"))
-    ap.add_argument("--channel", default="field", help="ablate: field or face")
+    ap.add_argument("--channel", default=None, help="field or face (ablate: field)")
     ap.add_argument("--grid", default="coarse", choices=("coarse", "default"))
     ap.add_argument("--seed", type=int, default=0, help="ablate: the seed")
     ap.add_argument("--first-seed", type=int, default=0, help="fingertip: seeds from here")
@@ -226,7 +230,7 @@ def main() -> None:
         print("|---|---|---|---|---|")
         for name in a.materials:
             for label, r in ablate(
-                name, a.preset, a.channel, grid, a.duration or 8.0, a.seed
+                name, a.preset, a.channel or "field", grid, a.duration or 8.0, a.seed
             ).items():
                 if "failed" in r:
                     print(f"| {name}, {label} | failed: {r['failed']} | | | |")
@@ -247,7 +251,8 @@ def main() -> None:
         if a.study == "field-noise":
             res = field_noise_reps(name, a.reps, a.noise_mm, duration)
         else:
-            res = fingertip_reps(name, a.reps, a.preset, duration, a.first_seed)
+            channel = a.channel or "face"
+            res = fingertip_reps(name, a.reps, a.preset, duration, a.first_seed, channel)
         table[name] = {"reps": res, "wall_s": time.perf_counter() - t1}
         print(_row(name, res), flush=True)
     wall = time.perf_counter() - t0

@@ -256,3 +256,53 @@ def test_online_estimate_ends_within_1p2_of_the_batch_error():
         online = np.linalg.norm(ident.theta_online / true - 1)
         batch = np.linalg.norm(ident.theta / true - 1)
         assert online <= 1.2 * batch
+
+
+def _fingertip_calibration(name, preset, seed, duration, channel):
+    """One complete simulated calibration on a fingertip preset (its baselines, drift,
+    noise, clock jitter and drops drawn from ``seed``), identified with the preset's
+    creep and crosstalk inverted."""
+    from catchctl.sensing.presets import load_fingertip
+
+    mat = load_catalogue().get(name)
+    tip = load_fingertip(preset)
+    cfg = SimulatorConfig(fingertip=tip, seed=seed, field_channel=channel == "field", **COARSE)
+    station = SimulatedStation(mat, cfg)
+    runs = []
+    for i, kind in enumerate(("multisine", "chirp", "step")):
+        program = make_program(kind, mat, duration, tip.rate_hz, seed=seed + i)
+        frames = run_excitation(station, program)
+        runs.append(
+            RunData(
+                f"{name}-{i}-{kind}",
+                None,
+                program.describe(),
+                False,
+                frames,
+                program.window_start_s,
+                station.grid,
+                station.info.taxels,
+                station.info.channels,
+                None,
+                threshold_n=tip.threshold_n,
+            )
+        )
+    return mat, identify(runs, mat, channel, "taxels", fingertip=tip)
+
+
+# slow: 20 complete calibrations (simulation and fit); docs/calibration.md §10 has the
+# table for the three soft materials and the contact face's study, which is too slow here
+@pytest.mark.slow
+def test_realistic_fingertip_full_field_coverage():
+    """px6ax-realistic (creep, crosstalk, drift, tare, noise, resolution, saturation,
+    latency, jitter, drops), full field from the taxels, nano-foam, 20 seeds: each 95 %
+    interval of θ and h covers the simulator's value in ≥ 90 % of the repetitions."""
+    covered = []
+    for seed in range(20):
+        mat, ident = _fingertip_calibration("nano-foam", "px6ax-realistic", seed, 8.0, "field")
+        est = np.append(ident.theta, ident.layer_mm)
+        half = np.append(ident.halfwidth, ident.layer_halfwidth)
+        true = np.append(mat.theta.as_array(), mat.contact_layer_mm)
+        covered.append(np.abs(est - true) <= half)
+    coverage = np.mean(covered, axis=0)
+    assert np.all(coverage >= 0.9), coverage
