@@ -1052,8 +1052,24 @@ def _identify_field_layer(
         runs, force_source, filter_rate, block_s, 1, noise_var, gate_n, online=True
     )
     timings["layer_fit_s"] = time.perf_counter() - t0
-    half, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 2, noise_var, gate_n)
-    third, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 3, noise_var, gate_n)
+    try:
+        half, _, _ = _layer_full_field(
+            runs, force_source, filter_rate, block_s, 2, noise_var, gate_n
+        )
+        third, _, _ = _layer_full_field(
+            runs, force_source, filter_rate, block_s, 3, noise_var, gate_n
+        )
+    except CalibrationError as exc:
+        declared = math.sqrt(field_noise_variance(runs))
+        if declared <= 0:
+            raise
+        # with fewer frames the noise's share of the interior Gramian grows until the
+        # corrected Gramian is no longer positive: the sampling term cannot be read
+        raise CalibrationError(
+            f"no sampling term: at a half or a third of the frame rate the declared "
+            f"full-field noise (σ = {declared:.3g} mm) swamps the interior rows ({exc}); "
+            "record a stiller field, longer runs or a faster camera"
+        ) from None
     statistical = fit.halfwidth.copy()
     # the layer's mode is faster than a 60 Hz frame rate: the sampling bias's order is
     # read off three rates instead of assumed to be two (batch.sampling_error)
