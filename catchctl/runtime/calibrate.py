@@ -825,13 +825,36 @@ def identify(
         runs, noise_var = _invert_fingertip(runs, fingertip, noise_var)
         gate_n = _identification_gate(noise_var, fingertip)
     timings: dict[str, float] = {}
-    if channel == "field":
-        if material.contact_layer_mm is not None:
-            return _identify_field_layer(
-                runs, force_source, filter_rate, block_s, noise_var, timings, gate_n
-            )
-        return _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
-    return _identify_face(runs, material, noise_var, block_s, timings)
+    if channel == "field" and material.contact_layer_mm is not None:
+        ident = _identify_field_layer(
+            runs, force_source, filter_rate, block_s, noise_var, timings, gate_n
+        )
+    elif channel == "field":
+        ident = _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
+    else:
+        ident = _identify_face(runs, material, noise_var, block_s, timings)
+    if fingertip is not None:
+        ident.notes.append(_fingertip_note(fingertip))
+    return ident
+
+
+def _fingertip_note(tip: FingertipParams) -> str:
+    """What the estimator did with the fingertip's dynamics (docs/calibration.md §10)."""
+    inverted = []
+    if tip.creep_fraction > 0:
+        inverted.append(f"skin creep ({tip.creep_fraction:.0%} over {tip.creep_tau_s:g} s)")
+    if tip.crosstalk > 0:
+        inverted.append(f"crosstalk ({tip.crosstalk:.0%} per neighbour)")
+    done = " and ".join(inverted) + " inverted on the taxel forces; " if inverted else ""
+    return (
+        f"fingertip {tip.name}: {done}latency, jitter and dropped frames taken from the "
+        "frames' sampling stamps; offsets tared"
+        + (
+            f"; drift ({tip.drift_n_per_sqrt_s:g} N/√s) not modelled"
+            if tip.drift_n_per_sqrt_s
+            else ""
+        )
+    )
 
 
 _GATE_SIGMAS = 4.0
