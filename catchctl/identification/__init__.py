@@ -16,6 +16,8 @@ user documentation ``docs/calibration.md``. Pure numerics: no I/O, no clock.
 - :mod:`~catchctl.identification.excitation` — force programs inside a material's range;
 - :mod:`~catchctl.identification.face_only` — output-error identification from the
   contact face alone (taxel forces and displacements).
+- :mod:`~catchctl.identification.fingertip_inverse` — a fingertip preset's skin creep
+  and crosstalk, inverted on the recorded taxel forces before identification.
 """
 
 __all__: list[str] = []
