@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -69,6 +70,7 @@ from catchctl.identification.face_only import (
     reconstruction_bias,
     traction_inverse,
 )
+from catchctl.identification.fingertip_inverse import FingertipInverse
 from catchctl.identification.layer_fit import (
     LayerFit,
     LayerRowBlock,
@@ -103,6 +105,7 @@ from catchctl.runtime.plans import excitation_plan
 from catchctl.runtime.plausible import check_material
 from catchctl.runtime.signals import deferred_signals
 from catchctl.runtime.stations import guarded
+from catchctl.sensing.presets import FingertipParams
 from catchctl.sensing.sensor_model import SensorModel
 
 __all__ = [
@@ -570,13 +573,21 @@ def identify(
     force_source: str = "taxels",
     filter_rate: float = DEFAULT_FILTER_RATE,
     block_s: float = DEFAULT_BLOCK_S,
+    fingertip: FingertipParams | None = None,
 ) -> Identification:
     """Estimate θ from stacked runs (no I/O).
+
+    ``fingertip``: the preset the runs were recorded with; its linear dynamics (skin
+    creep, crosstalk) are inverted on the taxel forces before anything else
+    (identification/fingertip_inverse.py).
 
     Raises
     ------
     CalibrationError
         Runs on different grids, a field channel asked of runs without it, too little data.
+    InputError
+        A noisy full field (declared ``field_noise_mm`` > 0) under the face-traction
+        reading, whose linear observer has no correction for it.
     """
     if not runs:
         raise CalibrationError("no runs to identify from")
@@ -595,19 +606,89 @@ def identify(
         raise CalibrationError(
             f"{missing.path}: no full-field channel in this run; use --channel face"
         )
+    if channel == "field" and material.contact_layer_mm is None and field_noise_variance(runs) > 0:
+        # the linear observer's rows have no errors-in-variables term for a noisy field;
+        # uncorrected, 1 µm makes θ̂ ~90 % low (docs/calibration.md §10)
+        raise InputError(
+            "a noisy full field (field noise > 0) needs the contact-layer reading: the "
+            "face-traction reading's observer has no field-noise correction"
+        )
     forces = [np.array([f.taxel_force for f in r.window_frames()]) for r in runs]
     active = [np.array([f.activated for f in r.window_frames()]) for r in runs]
     if any(f.shape[0] < 10 for f in forces):
         raise CalibrationError("a run has fewer than 10 frames in its identification window")
     noise_var = estimate_taxel_noise(np.concatenate(forces), np.concatenate(active))
+    gate_n = None
+    if fingertip is not None:
+        runs, noise_var = _invert_fingertip(runs, fingertip, noise_var)
+        gate_n = _identification_gate(noise_var, fingertip)
     timings: dict[str, float] = {}
-    if channel == "field":
-        if material.contact_layer_mm is not None:
-            return _identify_field_layer(
-                runs, force_source, filter_rate, block_s, noise_var, timings
-            )
-        return _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
-    return _identify_face(runs, material, noise_var, block_s, timings)
+    if channel == "field" and material.contact_layer_mm is not None:
+        ident = _identify_field_layer(
+            runs, force_source, filter_rate, block_s, noise_var, timings, gate_n
+        )
+    elif channel == "field":
+        ident = _identify_field(runs, force_source, filter_rate, block_s, noise_var, timings)
+    else:
+        ident = _identify_face(runs, material, noise_var, block_s, timings)
+    if fingertip is not None:
+        ident.notes.append(_fingertip_note(fingertip))
+    return ident
+
+
+def _fingertip_note(tip: FingertipParams) -> str:
+    """What the estimator did with the fingertip's dynamics (docs/calibration.md §10)."""
+    inverted = []
+    if tip.creep_fraction > 0:
+        inverted.append(f"skin creep ({tip.creep_fraction:.0%} over {tip.creep_tau_s:g} s)")
+    if tip.crosstalk > 0:
+        inverted.append(f"crosstalk ({tip.crosstalk:.0%} per neighbour)")
+    done = " and ".join(inverted) + " inverted on the taxel forces; " if inverted else ""
+    return (
+        f"fingertip {tip.name}: {done}latency, jitter and dropped frames taken from the "
+        "frames' sampling stamps; offsets tared"
+        + (
+            f"; drift ({tip.drift_n_per_sqrt_s:g} N/√s) not modelled"
+            if tip.drift_n_per_sqrt_s
+            else ""
+        )
+    )
+
+
+_GATE_SIGMAS = 4.0
+
+
+def _identification_gate(noise_var: float, fingertip: FingertipParams) -> float:
+    """Where the full field's rows read a tared taxel as unloaded, N: four standard
+    deviations of its reading noise (an unloaded taxel passes that in 6·10⁻⁵ of its
+    frames), or the fingertip's activation threshold when that is lower.
+
+    The activation threshold is a contact-detection setting (0.05 N on px6ax-realistic);
+    gating the rows there truncates the contact's rim, which cost a2 its interval
+    (±21 % against ±8 % at 0.02 N, docs/calibration.md §10). Tared readings are signed,
+    so a lower gate adds no clipped-noise bias; no gate at all lets the drift of the
+    unloaded taxels into the rows as uncorrected errors in variables (measured: a1
+    −1.0 % against ±0.3 %).
+    """
+    return min(fingertip.threshold_n, _GATE_SIGMAS * math.sqrt(max(noise_var, 0.0)))
+
+
+def _invert_fingertip(
+    runs: Sequence[RunData], fingertip: FingertipParams, noise_var: float
+) -> tuple[list[RunData], float]:
+    """The runs with the fingertip's creep and crosstalk undone on every frame, and the
+    reading noise's variance after that (measured on the readings themselves, where it
+    is white; the unmixing's gain applied, the creep's inverse has unit gain where the
+    regression filters work)."""
+    inverse = FingertipInverse(fingertip, runs[0].layout)
+    if not inverse.active:
+        return list(runs), noise_var
+    # replayed runs are taken as they were recorded: their log's fingertip may not be
+    # this one (docs/calibration.md §10)
+    out = [
+        r if r.replayed else dataclasses.replace(r, frames=inverse.correct(r.frames)) for r in runs
+    ]
+    return out, noise_var * inverse.noise_gain()
 
 
 def _identify_field(
@@ -780,21 +861,42 @@ def _identify_field_layer(
     block_s: float,
     noise_var: float,
     timings: dict[str, float],
+    gate_n: float | None = None,
 ) -> Identification:
-    """Full field under the contact-layer reading: θ and the layer ``h`` (layer_fit.py)."""
+    """Full field under the contact-layer reading: θ and the layer ``h`` (layer_fit.py).
+
+    ``gate_n``: read a taxel at or below this force as unloaded (default: the frames'
+    activation flags); the intervals' gate term compares with twice the gate.
+    """
     t0 = time.perf_counter()
     fit, _, (hist_t, hist) = _layer_full_field(
-        runs, force_source, filter_rate, block_s, 1, noise_var, online=True
+        runs, force_source, filter_rate, block_s, 1, noise_var, gate_n, online=True
     )
     timings["layer_fit_s"] = time.perf_counter() - t0
-    half, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 2, noise_var)
-    third, _, _ = _layer_full_field(runs, force_source, filter_rate, block_s, 3, noise_var)
+    try:
+        half, _, _ = _layer_full_field(
+            runs, force_source, filter_rate, block_s, 2, noise_var, gate_n
+        )
+        third, _, _ = _layer_full_field(
+            runs, force_source, filter_rate, block_s, 3, noise_var, gate_n
+        )
+    except CalibrationError as exc:
+        declared = math.sqrt(field_noise_variance(runs))
+        if declared <= 0:
+            raise
+        # with fewer frames the noise's share of the interior Gramian grows until the
+        # corrected Gramian is no longer positive: the sampling term cannot be read
+        raise CalibrationError(
+            f"no sampling term: at a half or a third of the frame rate the declared "
+            f"full-field noise (σ = {declared:.3g} mm) swamps the interior rows ({exc}); "
+            "record a stiller field, longer runs or a faster camera"
+        ) from None
     statistical = fit.halfwidth.copy()
     # the layer's mode is faster than a 60 Hz frame rate: the sampling bias's order is
     # read off three rates instead of assumed to be two (batch.sampling_error)
     systematic = sampling_error(fit.theta, half.theta, third.theta)
     if force_source == "taxels":
-        gate = 2.0 * max(r.threshold_n for r in runs)
+        gate = 2.0 * (max(r.threshold_n for r in runs) if gate_n is None else gate_n)
         gated, _, _ = _layer_full_field(
             runs, force_source, filter_rate, block_s, 1, noise_var, gate
         )
@@ -838,6 +940,12 @@ def _identify_field_layer(
         fit.dof,
         "|θ̂(T) − θ̂(2T)|/(2^p − 1), its order p read off the rates T, 2T, 3T",
     )
+    if gate_n is not None and src == "taxels":
+        notes.append(
+            f"taxels gated at {gate_n:.3g} N (four standard deviations of the tared "
+            "reading noise), not at the fingertip's activation threshold, a contact-"
+            "detection setting that would truncate the contact's rim"
+        )
     declared = math.sqrt(field_noise_variance(runs))
     if declared > 0:
         notes.append(
@@ -1028,19 +1136,37 @@ def _identify_face(
     )
 
 
-def _unmodelled_sensor_effects(tip: Any) -> list[str]:
-    """The fingertip's effects that the regression rows and the face fit do not model."""
+_MEASURED_DRIFT_N_PER_SQRT_S = 0.001
+"""The largest baseline drift whose cost the coverage studies measured inside the
+intervals (px6ax-realistic's; docs/calibration.md §10)."""
+
+
+def _unmodelled_sensor_effects(tip: Any, runs: Sequence[RunData] = ()) -> list[str]:
+    """The fingertip's effects that the estimators do not model and whose cost no study
+    has measured inside the intervals.
+
+    Modelled: skin creep and crosstalk are inverted (fingertip_inverse.py); latency,
+    jitter and dropped frames are uneven sample times, taken from the frames' stamps;
+    the offsets are tared; noise and quantisation are the regressors' noise model. Not
+    modelled: the baseline's drift (measured to cost nothing beyond the intervals up to
+    :data:`_MEASURED_DRIFT_N_PER_SQRT_S`) and saturation, which no linear operation
+    undoes (named when a reading of these runs comes within a baseline of full scale).
+    """
     out = []
-    if tip.creep_fraction > 0:
+    if tip.drift_n_per_sqrt_s > _MEASURED_DRIFT_N_PER_SQRT_S:
         out.append(
-            f"skin creep ({tip.creep_fraction:.0%} of its response over {tip.creep_tau_s:g} s)"
+            f"baseline drift ({tip.drift_n_per_sqrt_s:g} N/√s, beyond the "
+            f"{_MEASURED_DRIFT_N_PER_SQRT_S:g} N/√s whose cost was measured)"
         )
-    if tip.latency_s > 0:
-        out.append(f"a latency of {tip.latency_s * 1e3:g} ms")
-    if tip.crosstalk > 0:
-        out.append(f"crosstalk to the neighbours ({tip.crosstalk:.0%})")
-    if tip.drift_n_per_sqrt_s > 0:
-        out.append(f"baseline drift ({tip.drift_n_per_sqrt_s:g} N/√s)")
+    peak = max(
+        (float(np.max(f.taxel_force)) for r in runs if not r.replayed for f in r.frames),
+        default=-math.inf,
+    )
+    if peak + tip.offset_mean_n + 3.0 * tip.offset_sd_n >= tip.saturation_n:
+        out.append(
+            f"saturation (a taxel read {peak:.3g} N, within its baseline of the "
+            f"{tip.saturation_n:g} N full scale)"
+        )
     return out
 
 
@@ -1330,7 +1456,9 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     runs.extend(replays)
     t0 = time.perf_counter()
     try:
-        ident = identify(runs, material, channel, cfg.force_source, cfg.filter_rate, cfg.block_s)
+        ident = identify(
+            runs, material, channel, cfg.force_source, cfg.filter_rate, cfg.block_s, tip
+        )
     except KeyboardInterrupt as exc:
         exc.add_note(
             f"calibrate interrupted while identifying: {len(runs)} complete run log(s) are "
@@ -1340,14 +1468,14 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     timings["identify_s"] = time.perf_counter() - t0
     trustworthy, verdict = _verdict(ident, cfg.rel_tol)
     if tip is not None and cfg.runs > 0:
-        unmodelled = _unmodelled_sensor_effects(tip)
+        unmodelled = _unmodelled_sensor_effects(tip, runs)
         if unmodelled:
             trustworthy = False
             verdict.append(
                 f"the fingertip ({tip.name}) has "
                 + ", ".join(unmodelled)
-                + ": the estimator takes the taxel force as instantaneous and local, so "
-                "these bias θ̂ beyond its intervals (docs/calibration.md §10)"
+                + ": the estimator does not model it, and its cost to θ̂ is not in the "
+                "intervals (docs/calibration.md §10)"
             )
     true = next((r.true_theta for r in runs if r.true_theta), None)
     true_theta = None if true is None else np.array([float(true[k]) for k in PARAM_NAMES])
