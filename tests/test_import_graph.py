@@ -25,7 +25,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors", "units"),
     ("model",),  # pure numerics of the plant
     ("recording",),  # MCAP logs of the core types
-    ("materials", "sensing", "control", "identification"),
+    ("sensing",),  # the fingertip model: what the controller and calibrate both read through
+    ("materials", "control", "identification"),
     ("devices", "analysis"),
     ("runtime",),  # what owns time and files
     ("batch",),
