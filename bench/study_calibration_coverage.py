@@ -82,6 +82,7 @@ def _score(ident, mat):
         "error": (est / true - 1).tolist(),
         "halfwidth": (half / np.abs(true)).tolist(),
         "covered": (np.abs(est - true) <= half).tolist(),
+        "field_noise_share": ident.field_noise_share,
     }
 
 

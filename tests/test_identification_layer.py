@@ -170,6 +170,7 @@ def test_field_noise_gramian_matches_monte_carlo():
     (filter chain × spatial factors) against the Gramian actually accumulated."""
     from catchctl.identification.layer_fit import LayerRowBlock
     from catchctl.identification.regressor import FieldRegressor, RegressorSample
+    from catchctl.runtime.calibrate import field_noise_share
 
     mat = LAYERED.get("nano-foam")
     grid = mat.sample.grid(**{"lateral_spacing_mm": 4.0, "depth_cells": 6})
@@ -193,12 +194,17 @@ def test_field_noise_gramian_matches_monte_carlo():
         np.testing.assert_allclose(np.diag(got), np.diag(want), rtol=0.1)
         scale = np.sqrt(np.outer(np.diag(want), np.diag(want)))
         assert np.abs(got - want).max() < 0.1 * scale.max()
+    # rows of pure noise are all noise: the declared share of their energy is ~1
+    assert field_noise_share(steps) == pytest.approx(1.0, abs=0.1)
+    assert field_noise_share([dataclasses.replace(s, inner_noise=0 * s.inner_noise,
+                                                  face_noise=0 * s.face_noise)
+                              for s in steps]) == 0.0  # fmt: skip
 
 
 def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     """1 µm of camera noise per node and frame: uncorrected, the Laplacian's 1/h² makes
     θ̂ 90 % low (measured); with the errors-in-variables correction every interval covers."""
-    from catchctl.runtime.calibrate import field_noise_variance, measured_field_noise
+    from catchctl.runtime.calibrate import _verdict, field_noise_variance, measured_field_noise
 
     mat = LAYERED.get("nano-foam")
     cfg = SimulatorConfig(field_channel=True, field_noise_mm=0.001, quantum_n=0.0, **COARSE)
@@ -210,6 +216,13 @@ def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     true = mat.theta.to_array()
     assert np.all(np.abs(ident.theta - true) <= ident.halfwidth), ident.theta / true - 1
     assert np.all(np.abs(ident.theta[:3] / true[:3] - 1) < 0.15)
+    assert 0.0 < ident.field_noise_share < 1.0
+    # a field whose declared noise dominates the rows is never trustworthy, and the
+    # verdict says so first, whatever the intervals say
+    ok, lines = _verdict(dataclasses.replace(ident, field_noise_share=0.9), 10.0)
+    assert not ok and lines[0].startswith("the full field is too noisy: its declared noise")
+    ok, lines = _verdict(dataclasses.replace(ident, field_noise_share=0.1), 10.0)
+    assert not any("too noisy" in line for line in lines)
 
 
 def test_a_noisy_full_field_is_refused_under_the_face_traction_reading():

@@ -215,6 +215,9 @@ class Identification:
     """The contact layer's thickness ``h`` (contact-layer reading), mm; None otherwise."""
     layer_halfwidth: float = math.nan
     layer: LayerFit | None = None
+    field_noise_share: float = 0.0
+    """The largest share of a row's energy that the full field's declared noise makes up
+    (errors in variables, :func:`field_noise_share`); 0 for a noise-free field."""
 
 
 @dataclass
@@ -789,6 +792,51 @@ def measured_field_noise(runs: Sequence[RunData]) -> float:
     return math.sqrt(float(np.mean(pooled))) if pooled else 0.0
 
 
+
+FIELD_NOISE_SHARE_MAX = 0.5
+"""Largest share of a row's energy the declared full-field noise may make up.
+
+Beyond it the errors-in-variables correction subtracts more than it leaves, and the
+coverage studies of docs/calibration.md §10 found intervals that miss the truth by
+far (silicone-60a at 1 µm: −98 % ± 1 %); at 0.1 µm the share was 0.01 (nano-foam) to
+0.20 (silicone-60a) and every interval covered."""
+
+
+def _raise_if_noise_swamps(runs: Sequence[RunData], when: str, exc: CalibrationError) -> None:
+    """Name the declared full-field noise as the cause when it left no rows to fit."""
+    declared = math.sqrt(field_noise_variance(runs))
+    if declared > 0:
+        raise CalibrationError(
+            f"{when} the declared full-field noise (σ = {declared:.3g} mm) swamps the "
+            f"interior rows ({exc}); record a stiller field, larger deformations, longer "
+            "runs or a faster camera"
+        ) from None
+
+
+def field_noise_share(steps: Sequence[LayerStep]) -> float:
+    """The largest share of a row's energy that the declared full-field noise makes up.
+
+    For each diagonal entry of the accumulated interior and face Gramians (the rows'
+    signals ``Y, D, P`` and the face's), the expected noise part (``inner_noise``,
+    ``face_noise``, errors in variables) over the raw sum. Near 0 the correction is a
+    small adjustment; near 1 the rows are mostly noise and the corrected Gramian is a
+    difference of two nearly equal numbers, so the fit and its intervals are not to be
+    trusted (:data:`FIELD_NOISE_SHARE_MAX`).
+    """
+    if not steps:
+        return 0.0
+    shares = []
+    for raw, noise in (
+        (sum(s.inner for s in steps), sum(s.inner_noise for s in steps)),
+        (sum(s.face for s in steps), sum(s.face_noise for s in steps)),
+    ):
+        d_raw, d_noise = np.diag(raw), np.diag(noise)
+        ok = d_raw > 0
+        if ok.any():
+            shares.append(float(np.max(d_noise[ok] / d_raw[ok])))
+    return max(shares, default=0.0)
+
+
 def _field_samples(
     runs: Sequence[RunData], reg: FieldRegressor, every: int
 ) -> tuple[list[list[SensorFrame]], list[list[Any]]]:
@@ -869,9 +917,13 @@ def _identify_field_layer(
     activation flags); the intervals' gate term compares with twice the gate.
     """
     t0 = time.perf_counter()
-    fit, _, (hist_t, hist) = _layer_full_field(
-        runs, force_source, filter_rate, block_s, 1, noise_var, gate_n, online=True
-    )
+    try:
+        fit, steps, (hist_t, hist) = _layer_full_field(
+            runs, force_source, filter_rate, block_s, 1, noise_var, gate_n, online=True
+        )
+    except CalibrationError as exc:
+        _raise_if_noise_swamps(runs, "at the frame rate", exc)
+        raise
     timings["layer_fit_s"] = time.perf_counter() - t0
     try:
         half, _, _ = _layer_full_field(
@@ -881,16 +933,12 @@ def _identify_field_layer(
             runs, force_source, filter_rate, block_s, 3, noise_var, gate_n
         )
     except CalibrationError as exc:
-        declared = math.sqrt(field_noise_variance(runs))
-        if declared <= 0:
-            raise
         # with fewer frames the noise's share of the interior Gramian grows until the
         # corrected Gramian is no longer positive: the sampling term cannot be read
-        raise CalibrationError(
-            f"no sampling term: at a half or a third of the frame rate the declared "
-            f"full-field noise (σ = {declared:.3g} mm) swamps the interior rows ({exc}); "
-            "record a stiller field, longer runs or a faster camera"
-        ) from None
+        _raise_if_noise_swamps(
+            runs, "no sampling term: at a half or a third of the frame rate", exc
+        )
+        raise
     statistical = fit.halfwidth.copy()
     # the layer's mode is faster than a 60 Hz frame rate: the sampling bias's order is
     # read off three rates instead of assumed to be two (batch.sampling_error)
@@ -982,6 +1030,7 @@ def _identify_field_layer(
         layer_mm=float(fit.theta[4]),
         layer_halfwidth=float(halfwidth[4]),
         layer=fit,
+        field_noise_share=field_noise_share(steps),
     )
 
 
@@ -1173,6 +1222,15 @@ def _unmodelled_sensor_effects(tip: Any, runs: Sequence[RunData] = ()) -> list[s
 def _verdict(ident: Identification, rel_tol: float) -> tuple[bool, list[str]]:
     lines: list[str] = []
     ok = True
+    if ident.field_noise_share > FIELD_NOISE_SHARE_MAX:
+        ok = False
+        lines.append(
+            f"the full field is too noisy: its declared noise makes up "
+            f"{ident.field_noise_share:.0%} of a row's energy (at most "
+            f"{FIELD_NOISE_SHARE_MAX:.0%}), so the errors-in-variables correction dominates "
+            "the fit and its intervals; record a stiller field, larger deformations or "
+            "longer runs"
+        )
     if ident.pe is not None and not ident.pe.persistent:
         ok = False
         lines.append("the data are NOT persistently exciting:")
