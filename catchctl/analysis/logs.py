@@ -4,7 +4,10 @@
 topics it needs (``/catchctl/sensor/wrench``, ``/catchctl/sensor/taxels``,
 ``/catchctl/reference``), in file order (press writes every topic in time order; a log
 whose messages are not is read again in log-time order through its indexes), and only
-the messages it uses are decoded:
+the messages it uses are decoded. The messages of those topics are found through the
+chunks' message indexes (:mod:`catchctl.analysis.chunk_index`), so the other records
+(two thirds of a press log) are never parsed; a log whose indexes cannot be used is
+parsed record by record by ``mcap``'s reader, with the same result:
 
 * the **sample frames**: for each sample time ``t_s`` the first frame at or after it
   (the frame :func:`~catchctl.analysis.run_metrics.sample_metrics` picks), plus the last
@@ -49,6 +52,7 @@ import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 
+from catchctl.analysis.chunk_index import ChunkMessages, NotIndexed, indexed_messages
 from catchctl.analysis.metrics import hull_area
 from catchctl.analysis.run_metrics import TruthArrays, sample_metrics
 from catchctl.errors import CatchctlError, InputError, LogFormatError
@@ -264,6 +268,73 @@ def _indexed_stream(
             yield channel.topic, t, functools.partial(decode, message.data, schema.name)
 
 
+def _chunked_stream(
+    log: RunLog, topics: Sequence[str], ordered: bool
+) -> Iterator[tuple[str, float, Any]]:
+    """The same in file order, found through the chunks' message indexes (fast path).
+
+    :mod:`catchctl.analysis.chunk_index` points at the wanted messages without parsing
+    the other records; a log whose indexes do not account for every message of those
+    topics (or that asks for log-time order) is read by :func:`_indexed_stream`.
+    """
+    parts = None if ordered else _index_parts(log, topics)
+    if parts is None:
+        yield from _indexed_stream(log, topics, ordered)
+        return
+    store, names, part_list = parts
+    decode = store.deserialize_cdr
+    start = log.start_ns
+    for part in part_list:
+        records = part.records
+        for cid, log_time, a, b in zip(
+            part.channel_ids.tolist(),
+            part.log_times,
+            part.starts.tolist(),
+            part.ends.tolist(),
+            strict=True,
+        ):
+            topic, schema_name = names[cid]
+            t = (log_time - start) / 1e9  # as RunLog computes station time
+            yield topic, t, functools.partial(_decode_slice, decode, records, a, b, schema_name)
+
+
+def _decode_slice(
+    decode: Callable[[bytes, str], Any], records: bytes, a: int, b: int, name: str
+) -> Any:
+    # bound late: only the messages that are used are sliced out and decoded
+    return decode(records[a:b], name)
+
+
+def _index_parts(
+    log: RunLog, topics: Sequence[str]
+) -> tuple[Any, dict[int, tuple[str, str]], list[ChunkMessages]] | None:
+    """The type store, channel id → (topic, schema), and the chunks' wanted messages;
+    None when the indexes cannot be used (then every record is parsed)."""
+    with open(log.path, "rb") as f:
+        summary = SeekingReader(f).get_summary()
+        if summary is None:
+            raise LogFormatError(f"{log.path}: the log has no summary")
+        names = {
+            cid: (ch.topic, summary.schemas[ch.schema_id].name)
+            for cid, ch in summary.channels.items()
+            if ch.topic in topics and ch.schema_id in summary.schemas
+        }
+        try:
+            parts = list(indexed_messages(f, summary, {c: n[0] for c, n in names.items()}))
+        except NotIndexed:
+            return None
+    found: dict[str, int] = dict.fromkeys(topics, 0)
+    for part in parts:
+        for cid, n in zip(*np.unique(part.channel_ids, return_counts=True), strict=True):
+            found[names[int(cid)][0]] += int(n)
+    if any(found[t] != log.message_counts.get(t, 0) for t in topics):
+        return None  # indexes that miss messages (or a log written without them)
+    store = _typestore(
+        tuple(sorted((s.name, s.data.decode()) for s in summary.schemas.values()))
+    )
+    return store, names, parts
+
+
 def _scanned_stream(
     log: RunLog, topics: Sequence[str], ordered: bool
 ) -> Iterator[tuple[str, float, Any]]:
@@ -450,7 +521,7 @@ def _read_pass(
     values: dict[str, dict[float, Any]] = {t: {} for t in topics}
     sample_t: list[float] = []
     trace_t: list[float] = []
-    stream = _indexed_stream if log.is_complete else _scanned_stream
+    stream = _chunked_stream if log.is_complete else _scanned_stream
     for topic, t, decode in stream(log, topics, ordered):
         sample, trace = pickers[topic].offer(t, decode)
         if sample or trace:
