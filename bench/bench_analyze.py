@@ -155,7 +155,22 @@ def generate(folder: Path, n_runs: int, template: dict[str, Any], workers: int) 
     return time.perf_counter() - t0
 
 
-def time_study(folder: Path, workers: int | None) -> tuple[float, int]:
+def time_study(folder: Path, workers: int | None, reader: str = "index") -> tuple[float, int]:
+    """Seconds of ``run_study`` on ``folder``; ``reader="records"`` times the reader this
+    change replaced (mcap's record parser for every log: the index path switched off,
+    in this process and, by fork, in the reader processes)."""
+    from catchctl.analysis import logs
+
+    index_parts = logs._index_parts
+    if reader == "records":
+        logs._index_parts = lambda log, topics: None
+    try:
+        return _timed_study(folder, workers)
+    finally:
+        logs._index_parts = index_parts
+
+
+def _timed_study(folder: Path, workers: int | None) -> tuple[float, int]:
     from catchctl.analysis.metrics import SAMPLE_TIMES_S
     from catchctl.analysis.study import run_study
 
@@ -237,12 +252,23 @@ def main() -> None:
             gen_s = generate(folder, args.runs, press_template(tmp / "template"), workers)
             _log(f"  {gen_s:.1f} s")
         size_mb = sum(f.stat().st_size for f in folder.rglob("*.mcap")) / 1e6
-        _log(f"timing analyze ({args.repeats}× with {workers} reader processes)")
-        times = []
+        from catchctl.analysis.logs import _context
+
+        # the old reader is switched off by a patch that only forked readers inherit
+        before_workers = workers if _context().get_start_method() == "fork" else 1
+        _log(
+            f"timing analyze ({args.repeats}× with {workers} reader processes), each time "
+            f"beside the reader it replaced ({before_workers} process(es))"
+        )
+        load = [os.getloadavg()[0]]
+        times, before = [], []
         for i in range(args.repeats):
+            dt_old, _ = time_study(folder, before_workers, reader="records")
+            before.append(dt_old)
             dt, n = time_study(folder, workers)
             times.append(dt)
-            _log(f"  run {i + 1}: {dt:.2f} s for {n} runs")
+            load.append(os.getloadavg()[0])
+            _log(f"  run {i + 1}: {dt:.2f} s for {n} runs (record parser: {dt_old:.2f} s)")
         serial, _ = time_study(folder, 1)
         _log(f"  one process: {serial:.2f} s")
         cli = time_cli(folder)
@@ -265,6 +291,10 @@ def main() -> None:
         "workers": workers,
         "analyze_s": times,
         "analyze_median_s": med,
+        "analyze_record_parser_s": before,
+        "analyze_record_parser_median_s": statistics.median(before),
+        "record_parser_workers": before_workers,
+        "load_average_1min": load,
         "per_run_ms": 1e3 * med / args.runs,
         "single_process_s": serial,
         "cli_fresh_interpreter_s": cli,
@@ -278,9 +308,16 @@ def main() -> None:
     print("|---:|---:|---:|---:|---:|---:|---|")
     print(f"| {args.runs} | {workers} | {med:.1f} | {result['per_run_ms']:.0f} | {serial:.1f} "
           f"| {cli:.1f} | {'met' if result['goal_met'] else 'missed'} |")  # fmt: skip
+    old_med = result["analyze_record_parser_median_s"]
+    print(
+        f"\nbefore (mcap's record parser for every log, {before_workers} reader process(es), "
+        f"interleaved with the runs above): median {old_med:.1f} s; after ÷ before "
+        f"{med / old_med:.2f}"
+    )
     print(
         f"\nmachine: {result['nproc']} CPUs, {result['cpu']}, Python {result['python']}; "
-        f"logs {size_mb:.0f} MB; catchctl {result['catchctl_revision']}"
+        f"logs {size_mb:.0f} MB; catchctl {result['catchctl_revision']}; "
+        f"{result['date']}; 1-minute load average {min(load):.1f}–{max(load):.1f}"
     )
 
 

@@ -90,14 +90,101 @@ def _stage(results: dict[str, dict], kind: str, t0: float) -> dict[str, float] |
     }
 
 
+# One fresh batch process: a 2-worker local backend, then the first run of each worker (a
+# 0.5 s press of the protocol, θ from the library); WARM=0 starts the workers as before
+# the warm forkserver (each imports and loads or compiles the kernels itself).
+_STARTUP_PROBE = """
+import json, os, sys, tempfile, time
+t0 = time.perf_counter()
+from pathlib import Path
+from catchctl.batch import runner
+from catchctl.batch.protocol import load_protocol
+from catchctl.batch.tasks import with_config
+if os.environ.get("WARM") == "0":
+    runner.start_warm_forkserver = lambda: None
+out = Path(tempfile.mkdtemp())
+plan = load_protocol(sys.argv[1], out=out)
+specs = []
+for i, r in enumerate([r for r in plan.runs if r.kind == "press"][:2]):
+    spec = r.to_dict(out)
+    spec["params"] = {**spec["params"], "duration_s": 0.5, "sample_times_s": [0.5],
+                      "calibration": "library"}
+    specs.append(with_config(spec))
+backend = runner._Local(2)
+futures = [backend.submit(spec) for spec in specs]
+results = [f.result() for f in futures]
+backend.close()
+print(json.dumps({"wall_s": time.perf_counter() - t0,
+                  "runs_s": [r["wall_s"] for r in results],
+                  "status": [r["status"] for r in results]}))
+"""
+
+
+def startup(protocol: str, repeats: int) -> dict[str, list[dict[str, float]]]:
+    """Whole processes: a 2-worker pool's first two runs, warm forkserver or not.
+
+    Interleaved, ``repeats`` rounds with numba's cache filled, then one round each with
+    an empty cache (a clean install: the kernels compile).
+    """
+    out: dict[str, list[dict[str, float]]] = {}
+    rounds = [("cached", None)] * repeats + [("empty cache", "empty")]
+    for cache_name, cache in rounds:
+        for warm in ("0", "1"):
+            with tempfile.TemporaryDirectory() as tmp:
+                env = {**os.environ, "WARM": warm, "MPLBACKEND": "Agg"}
+                if cache:
+                    env["NUMBA_CACHE_DIR"] = tmp
+                res = subprocess.run(
+                    [sys.executable, "-c", _STARTUP_PROBE, protocol],
+                    env=env, capture_output=True, text=True, check=True, cwd=ROOT,
+                )  # fmt: skip
+            row = json.loads(res.stdout.strip().splitlines()[-1])
+            row["load_1min"] = os.getloadavg()[0]
+            key = f"{cache_name}, {'warm forkserver' if warm == '1' else 'before'}"
+            out.setdefault(key, []).append(row)
+            print(f"  {key}: {row['wall_s']:.2f} s", file=sys.stderr, flush=True)
+    return out
+
+
+def _print_startup(rows: dict[str, list[dict[str, float]]]) -> None:
+    print("| case | processes | wall s: median (min–max) | first runs, s (median) |")
+    print("|---|---:|---:|---:|")
+    for key, rs in rows.items():
+        walls = [r["wall_s"] for r in rs]
+        runs = [x for r in rs for x in r["runs_s"]]
+        print(
+            f"| {key} | {len(rs)} | {statistics.median(walls):.2f} ({min(walls):.2f}–"
+            f"{max(walls):.2f}) | {statistics.median(runs):.2f} |"
+        )
+    loads = [r["load_1min"] for rs in rows.values() for r in rs]
+    print(f"\n1-minute load average {min(loads):.1f}–{max(loads):.1f}.")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--protocol", default=str(ROOT / "protocols" / "table2.toml"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--keep", action="store_true", help="keep the batch folder")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "batch.json"))
+    ap.add_argument(
+        "--startup",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: N rounds of a fresh pool's first runs, warm forkserver or not",
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    if args.startup:
+        rows = startup(args.protocol, args.startup)
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        record = {"machine": _machine(), "startup": rows}
+        Path(args.json).with_name("batch-startup.json").write_text(json.dumps(record, indent=2))
+        _print_startup(rows)
+        m = record["machine"]
+        print(f"Machine: {m['cpu']}, nproc {m['nproc']}, Python {m['python']}, "
+              f"catchctl {m['catchctl_revision']}, {m['date']}.")  # fmt: skip
+        return 0
 
     from catchctl.batch.protocol import load_protocol
     from catchctl.batch.runner import run_batch

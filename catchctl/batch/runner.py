@@ -47,6 +47,7 @@ from catchctl.batch.state import (
     move_aside,
 )
 from catchctl.batch.tasks import execute_run, with_config, worker_init
+from catchctl.batch.warm import start_warm_forkserver
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
 from catchctl.runtime.outputs import check_output_dir
@@ -212,6 +213,9 @@ class _Local:
         methods = multiprocessing.get_all_start_methods()
         method = "forkserver" if "forkserver" in methods else "spawn"
         self._ctx = multiprocessing.get_context(method)
+        if method == "forkserver":
+            # the workers fork from a server that imported and compiled once (warm.py)
+            start_warm_forkserver()
         self._pool = self._new()
 
     def _new(self) -> concurrent.futures.ProcessPoolExecutor:

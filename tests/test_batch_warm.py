@@ -1,0 +1,45 @@
+"""The local workers fork from a warmed forkserver: imports and kernels done once."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from catchctl.batch import warm
+
+# a fresh interpreter: this test process may run a forkserver already (other batch tests)
+_PROBE = """
+import json, os
+from catchctl.batch import warm
+from catchctl.batch.runner import _Local
+backend = _Local(2)
+try:
+    states = [backend._pool.submit(warm.inherited).result(timeout=300) for _ in range(2)]
+finally:
+    backend.close()
+print(json.dumps({"states": states, "env": os.environ.get(warm.ENV), "parent": os.getpid()}))
+"""
+
+
+def test_workers_inherit_the_imports_and_compiled_kernels():
+    res = subprocess.run(
+        [sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=600, check=True
+    )
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["env"] is None  # the batch process's environment is left as it was
+    expected = [m for ms in warm.WORKER_MODULES.values() for m in ms]
+    for state in out["states"]:
+        assert state["pid"] != out["parent"]
+        assert state["modules"] == expected
+        # the position-in and force-in steps both ran in the server
+        assert {"spectral_contact_step", "spectral_source_step"} <= set(state["compiled_kernels"])
+
+
+def test_importing_the_module_elsewhere_does_nothing():
+    code = (
+        "import sys; from catchctl.batch import warm;"
+        "print(any(m in sys.modules for ms in warm.WORKER_MODULES.values() for m in ms))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "False"
