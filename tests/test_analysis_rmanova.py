@@ -335,6 +335,22 @@ def test_holm_against_hand_computation():
     np.testing.assert_allclose(adj2, [0.5, np.nan, 0.02])
 
 
+def test_holm_is_statsmodels_holm_exactly(rng):
+    """The numpy Holm (without statsmodels' gc.collect per call) gives statsmodels'
+    numbers bit for bit: random families, ties, p near 1, a family of one."""
+    from statsmodels.stats.multitest import multipletests
+
+    families = [rng.uniform(0, 1, n) ** 3 for n in (1, 2, 3, 6, 15, 40) for _ in range(5)]
+    families += [np.array([0.01, 0.01, 0.02, 0.02]), np.array([0.9, 0.95, 0.999]),
+                 np.round(rng.uniform(0, 0.1, 12), 2)]  # fmt: skip
+    for p in families:
+        for alpha in (0.05, 0.01):
+            reject, padj, _, _ = multipletests(p, alpha=alpha, method="holm")
+            adj, rej = holm(p, alpha)
+            np.testing.assert_array_equal(adj, padj)
+            np.testing.assert_array_equal(rej, reject)
+
+
 def test_posthoc_paired_t_and_holm_by_hand(bushtucker):
     res = posthoc_paired(bushtucker, "retch_s", within="animal", subject="celebrity")
     tab = res.to_pandas()

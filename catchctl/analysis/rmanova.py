@@ -36,7 +36,6 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 from statsmodels.stats.anova import AnovaRM
-from statsmodels.stats.multitest import multipletests
 
 from catchctl.errors import InputError
 
@@ -863,18 +862,35 @@ def holm(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Holm's (1979) step-down adjustment: (adjusted p, reject at ``alpha``).
 
-    A thin wrapper of ``statsmodels.stats.multitest.multipletests(method="holm")``;
-    NaN p-values are left out of the family and stay NaN.
+    The arithmetic of ``statsmodels.stats.multitest.multipletests(method="holm")``,
+    step for step (the tests compare the two), without its ``gc.collect()`` per call: a
+    full collection of a process that holds a study and its figures, ~0.1 s each, a
+    dozen times per study. NaN p-values are left out of the family and stay NaN.
     """
     p = np.asarray(pvalues, dtype=float)
     adj = np.full(p.shape, np.nan)
     rej = np.zeros(p.shape, dtype=bool)
     ok = np.isfinite(p)
     if ok.any():
-        r, padj, _, _ = multipletests(p[ok], alpha=alpha, method="holm")
+        r, padj = _holm_finite(p[ok], alpha)
         adj[ok] = padj
         rej[ok] = r
     return adj, rej
+
+
+def _holm_finite(pvals: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """(reject, adjusted p) of a family of finite p-values, as statsmodels computes them."""
+    order = np.argsort(pvals)
+    ps = np.take(pvals, order)
+    steps = np.arange(ps.size, 0, -1)
+    notreject = ps > alpha / steps
+    first = np.nonzero(notreject)[0]
+    notreject[(first.min() if first.size else ps.size) :] = True
+    corrected = np.maximum.accumulate(ps * steps)
+    corrected[corrected > 1] = 1
+    adj, reject = np.empty_like(corrected), np.empty_like(notreject)
+    adj[order], reject[order] = corrected, ~notreject
+    return reject, adj
 
 
 def posthoc_paired(

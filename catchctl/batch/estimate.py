@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from catchctl.batch.plan import Plan, RunSpec
+from catchctl.batch.warm import WORKER_MODULES
 
 __all__ = ["PROBE_S", "Measurement", "core_share", "measure_plan", "with_measured_estimates"]
 
@@ -206,17 +207,15 @@ def _probe(
     return fixed, per_s, startup, cpu_total
 
 
-_WORKER_IMPORTS = {
-    "press": ("catchctl.runtime.press", "catchctl.analysis.press_report"),
-    "calibrate": ("catchctl.runtime.calibrate",),
-}
-
-
 def _fresh_worker_cpu_s(firsts: dict[tuple[str, str], RunSpec]) -> float:
-    """CPU seconds a fresh interpreter takes to import what a batch worker runs."""
+    """CPU seconds a fresh interpreter takes to import what a batch worker runs.
+
+    The local workers fork from a server that imported it once (``warm.py``); the
+    server's warm-up delays every worker's first run by about as much.
+    """
     modules = ["catchctl.batch.tasks"]
     for kind, _ in firsts:
-        modules.extend(_WORKER_IMPORTS.get(kind, ()))
+        modules.extend(WORKER_MODULES.get(kind, ()))
     code = "import " + ", ".join(dict.fromkeys(modules))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
