@@ -9,6 +9,8 @@
   nothing moves;
 - :mod:`~catchctl.batch.tasks` — one run of a plan as a pure, picklable function
   (a spec dict in, a result dict out), the same for local processes and Dask;
+- :mod:`~catchctl.batch.warm` — the local workers' forkserver, which imports catchctl
+  and compiles the plant's kernels once before it forks the workers;
 - :mod:`~catchctl.batch.state` — which runs are complete (read from their folders), the
   batch state file, incomplete folders moved aside;
 - :mod:`~catchctl.batch.runner` — the scheduler: calibrations first, presses as soon as

@@ -9,7 +9,9 @@ backends:
 
 - **local** (default): a :class:`concurrent.futures.ProcessPoolExecutor` with
   ``--jobs N`` processes (default: the CPUs), started by ``forkserver`` where there is
-  one, else ``spawn`` (no fork of a process that may hold threads);
+  one, else ``spawn`` (no fork of a process that may hold threads); the forkserver
+  imports catchctl and compiles the plant's kernels once, and every worker inherits
+  them (:mod:`catchctl.batch.warm`);
 - **dask**: ``--scheduler tcp://HOST:PORT`` submits the same task to a
   ``distributed.Client`` (the optional extra ``dask``). Workers must see the batch
   folder at the same path.
