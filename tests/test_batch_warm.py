@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import subprocess
 import sys
+
+import pytest
 
 from catchctl.batch import warm
 
@@ -22,6 +25,10 @@ print(json.dumps({"states": states, "env": os.environ.get(warm.ENV), "parent": o
 """
 
 
+@pytest.mark.skipif(
+    "forkserver" not in multiprocessing.get_all_start_methods(),
+    reason="no forkserver here: the workers are spawned and warm themselves",
+)
 def test_workers_inherit_the_imports_and_compiled_kernels():
     res = subprocess.run(
         [sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=600, check=True
