@@ -9,7 +9,9 @@ backends:
 
 - **local** (default): a :class:`concurrent.futures.ProcessPoolExecutor` with
   ``--jobs N`` processes (default: the CPUs), started by ``forkserver`` where there is
-  one, else ``spawn`` (no fork of a process that may hold threads);
+  one, else ``spawn`` (no fork of a process that may hold threads); the forkserver
+  imports catchctl and compiles the plant's kernels once, and every worker inherits
+  them (:mod:`catchctl.batch.warm`);
 - **dask**: ``--scheduler tcp://HOST:PORT`` submits the same task to a
   ``distributed.Client`` (the optional extra ``dask``). Workers must see the batch
   folder at the same path.
@@ -47,6 +49,7 @@ from catchctl.batch.state import (
     move_aside,
 )
 from catchctl.batch.tasks import execute_run, with_config, worker_init
+from catchctl.batch.warm import start_warm_forkserver
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
 from catchctl.runtime.outputs import check_output_dir
@@ -212,6 +215,9 @@ class _Local:
         methods = multiprocessing.get_all_start_methods()
         method = "forkserver" if "forkserver" in methods else "spawn"
         self._ctx = multiprocessing.get_context(method)
+        if method == "forkserver":
+            # the workers fork from a server that imported and compiled once (warm.py)
+            start_warm_forkserver()
         self._pool = self._new()
 
     def _new(self) -> concurrent.futures.ProcessPoolExecutor:
