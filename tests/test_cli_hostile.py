@@ -459,8 +459,10 @@ def _signal_when(
 def test_a_signal_on_press_retracts_closes_the_log_and_writes_the_summary(tmp_path, sig, code):
     if os.name != "posix":
         pytest.skip("POSIX signals")
-    proc = _start(["press", "--duration", "17", "--out", "out", "--run-id", "sig"], tmp_path)
-    text = _signal_when(proc, lambda line: "press nano-foam: 0 of 17" in line, sig)
+    # 60 s of station time: a compiled plant presses 17 s in about a second, which a
+    # signal sent at the first progress line can miss
+    proc = _start(["press", "--duration", "60", "--out", "out", "--run-id", "sig"], tmp_path)
+    text = _signal_when(proc, lambda line: "press nano-foam: 0 of 60" in line, sig)
     name = signal.Signals(sig).name
     assert proc.returncode == code, text
     assert "Traceback" not in text
