@@ -39,11 +39,12 @@ WORKER_MODULES = {
 def _step_the_plant() -> None:
     """Build a plant and step it as press (position in) and calibrate (force in) do, so
     that every kernel is compiled or loaded from numba's cache."""
+    from catchctl.core.defaults import DEFAULT_MATERIAL
     from catchctl.materials.catalogue import load_catalogue
     from catchctl.model.plant import ViscoelasticPlant
     from catchctl.model.templates import SphereTip
 
-    m = load_catalogue().get("nano-foam")
+    m = load_catalogue().get(DEFAULT_MATERIAL)
     plant = ViscoelasticPlant(m.sample.grid(), m.theta, contact_layer_mm=m.contact_layer_mm)
     plant.step_indent(1.0, SphereTip())
     plant.step_indent(1.0, SphereTip())
