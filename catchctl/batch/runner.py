@@ -50,10 +50,10 @@ from catchctl.batch.state import (
 )
 from catchctl.batch.tasks import execute_run, with_config, worker_init
 from catchctl.batch.warm import start_warm_forkserver
+from catchctl.core.progress import stamp
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
 from catchctl.runtime.outputs import check_output_dir
-from catchctl.runtime.run_loop import stamp
 
 __all__ = ["BatchOutcome", "default_jobs", "run_batch"]
 

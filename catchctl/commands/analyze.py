@@ -36,8 +36,8 @@ def _analyze(values: dict[str, Any]) -> None:
     cfg = config_from_cli(AnalyzeConfig, values)
     paths, out = list(cfg.paths), cfg.out
     from catchctl.analysis.study import default_out, parse_times, run_study
+    from catchctl.core.progress import stamp
     from catchctl.runtime.outputs import check_output_dir
-    from catchctl.runtime.run_loop import stamp
 
     times = parse_times(cfg.at)
     check_analyze_config(cfg)

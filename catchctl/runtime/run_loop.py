@@ -16,19 +16,11 @@ from typing import Any, Protocol
 from catchctl.control.press_controller import ControlOutput, PressController
 from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.core.frames import SensorFrame
-from catchctl.core.progress import ProgressLines, stamp
 from catchctl.devices.protocol import Station
-from catchctl.runtime.engine import RETRACT_RECORD_S, RunOutcome, run_plan
+from catchctl.runtime.engine import RunOutcome, run_plan
 from catchctl.runtime.plans import press_plan
 
-__all__ = [
-    "RETRACT_RECORD_S",
-    "ProgressLines",
-    "RunOutcome",
-    "Subscriber",
-    "run_press_loop",
-    "stamp",
-]
+__all__ = ["Subscriber", "run_press_loop"]
 
 
 class Subscriber(Protocol):
