@@ -18,9 +18,10 @@ from catchctl.errors import InputError
 from catchctl.materials import resolve_material
 from catchctl.model.material import DEFAULT_READING, Material
 from catchctl.model.templates import parse_template
-from catchctl.runtime.checks import SEED_MAX, check_float, check_int
+from catchctl.runtime.checks import check_float
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
 from catchctl.runtime.plausible import check_material
+from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 from catchctl.sensing.presets import load_fingertip
 from catchctl.units import UNITS
 
@@ -144,11 +145,13 @@ def simulate(
     check_material(mat)
     if (indent_mm is None) == (force_n is None):
         raise InputError("give exactly one of --indent-mm or --force-n")
-    check_float("--ramp-s", ramp_s, 0.0, 3600.0, unit="s")
-    check_float("--duration", duration_s, 0.0, 3600.0, lo_open=True, unit="s")
-    if noise_n is not None:
-        check_float("--noise-n", noise_n, 0.0, 10.0, unit="N")
-    check_int("--seed", seed, 0, SEED_MAX)
+    # the ranges SimulateConfig declares (the CLI has checked them already; a caller
+    # from Python has not)
+    check_simulate_config(
+        SimulateConfig(
+            material=material, duration_s=duration_s, ramp_s=ramp_s, seed=seed, noise_n=noise_n
+        )
+    )
     # without --fingertip the former sensor: noise-free unless --noise-n, 0.01 N rounding
     tip = None if fingertip is None else load_fingertip(fingertip)
     if tip is not None and noise_n is not None:
