@@ -23,7 +23,7 @@ from scipy import stats
 from typer.testing import CliRunner
 
 from catchctl.analysis.logs import RunRecord, read_run
-from catchctl.analysis.run_metrics import sample_metrics
+from catchctl.analysis.run_metrics import RunArrays, sample_metrics
 from catchctl.commands.analyze import analyze_cmd
 from catchctl.recording import schemas
 from catchctl.recording.reader import open_run
@@ -124,7 +124,7 @@ def _recompute(log_path: Path, times=TIMES) -> list[dict]:
     )
     assert np.array_equal(ref["t"], fa["t"])  # one reference per frame, same stamps
     taxels = log.station["taxels"]
-    return sample_metrics(
+    run = RunArrays(
         frame_t=fa["t"],
         force_n=fa["resultant_force"],
         taxel_displacement_mm=fa["taxel_displacement"],
@@ -134,8 +134,8 @@ def _recompute(log_path: Path, times=TIMES) -> list[dict]:
         reference_activated=ref["point_activated"],
         taxel_yz_mm=np.asarray(taxels["positions_mm"], dtype=float),
         taxel_index=np.asarray(taxels["indices"]),
-        times=times,
     )
+    return sample_metrics(run, times)
 
 
 def _is_png(path: Path) -> bool:
@@ -454,11 +454,12 @@ def test_a_log_written_out_of_time_order_is_read_in_log_time_order(tmp_path):
         schemas.TOPIC_REFERENCE,
         ["target_force", "point_deformation", "point_activated", "point_y", "point_z"],
     )
-    direct = sample_metrics(
+    run = RunArrays(
         fa["t"], fa["resultant_force"], fa["taxel_displacement"], fa["activated"],
         ref["target_force"], ref["point_deformation"], ref["point_activated"],
         np.column_stack([ref["point_y"][0], ref["point_z"][0]]).astype(float),
-        np.arange(yz.shape[0]), (0.5, 1.0, 1.5),
+        np.arange(yz.shape[0]),
     )  # fmt: skip
+    direct = sample_metrics(run, (0.5, 1.0, 1.5))
     assert record.samples == direct
     assert record.samples[0]["frame_t_s"] == pytest.approx(0.5)  # frame 30, written late

@@ -54,7 +54,7 @@ from mcap.reader import SeekingReader
 
 from catchctl.analysis.chunk_index import ChunkMessages, NotIndexed, indexed_messages
 from catchctl.analysis.metrics import hull_area
-from catchctl.analysis.run_metrics import TruthArrays, sample_metrics
+from catchctl.analysis.run_metrics import RunArrays, TruthArrays, sample_metrics
 from catchctl.errors import CatchctlError, InputError, LogFormatError
 from catchctl.recording import schemas
 from catchctl.recording.reader import RunLog, open_run, point_cloud_array
@@ -329,9 +329,7 @@ def _index_parts(
             found[names[int(cid)][0]] += int(n)
     if any(found[t] != log.message_counts.get(t, 0) for t in topics):
         return None  # indexes that miss messages (or a log written without them)
-    store = _typestore(
-        tuple(sorted((s.name, s.data.decode()) for s in summary.schemas.values()))
-    )
+    store = _typestore(tuple(sorted((s.name, s.data.decode()) for s in summary.schemas.values())))
     return store, names, parts
 
 
@@ -498,16 +496,32 @@ def _read_messages(
 def _read_pass(
     log: RunLog, times: Sequence[float], trace_hz: float, ordered: bool
 ) -> tuple[list[dict[str, Any]], RunTrace, int, float, list[str]]:
+    topics = _topics(log)
+    picked = _pick(log, topics, times, trace_hz, ordered)
+    # sample frames and the last frame, in time order
+    rows_t = sorted({*picked.sample_t, picked.t_last})
+    for topic in topics[1:]:
+        lost = [t for t in rows_t if t not in picked.values[topic]]
+        if lost:
+            raise _Skip(f"the frame at t = {lost[0]:.6g} s has no {topic} message")
+    run, truth, notes = _sample_arrays(log, picked.values, rows_t)
+    samples = sample_metrics(run, times, truth)
+    trace = _run_trace(picked, np.asarray(run.taxel_yz_mm))
+    return samples, trace, picked.count, picked.t_last, notes
+
+
+def _topics(log: RunLog) -> tuple[str, ...]:
+    """The topics to read (the ground truth's when every frame has one); a log without
+    what the metrics need is skipped."""
     missing = [t for t in _TOPICS if t not in log.topics]
     if missing:
         raise _Skip(f"no {', '.join(missing)} topic: FTE and CDE need it")
     truth_topic = schemas.TOPIC_TRUE_CONTACT
+    counts = {t: log.message_counts.get(t, 0) for t in _TOPICS}
     with_truth = (
         truth_topic in log.topics
-        and log.message_counts.get(truth_topic, 0) == log.message_counts.get(_TOPICS[0], 0)
+        and log.message_counts.get(truth_topic, 0) == counts[schemas.TOPIC_WRENCH]
     )
-    topics = (*_TOPICS, truth_topic) if with_truth else _TOPICS
-    counts = {t: log.message_counts.get(t, 0) for t in _TOPICS}
     if counts[schemas.TOPIC_WRENCH] == 0:
         raise _Skip("no sensor frames recorded")
     if len(set(counts.values())) != 1:
@@ -516,6 +530,26 @@ def _read_pass(
             f"({counts[schemas.TOPIC_REFERENCE]} reference messages, "
             f"{counts[schemas.TOPIC_WRENCH]} frames)"
         )
+    return (*_TOPICS, truth_topic) if with_truth else _TOPICS
+
+
+@dataclass
+class _Picked:
+    """What one pass kept: decoded values per topic and time, the sample and trace frame
+    times, the frame count and the last frame's time."""
+
+    values: dict[str, dict[float, Any]]
+    sample_t: list[float]
+    trace_t: list[float]
+    count: int
+    t_last: float
+
+
+def _pick(
+    log: RunLog, topics: Sequence[str], times: Sequence[float], trace_hz: float, ordered: bool
+) -> _Picked:
+    """One pass over ``topics``, decoding the sample frames, the trace frames and each
+    topic's last message only."""
     period = 1.0 / trace_hz if trace_hz > 0 else 0.0
     pickers = {t: _Picker(times, period) for t in topics}
     values: dict[str, dict[float, Any]] = {t: {} for t in topics}
@@ -537,79 +571,72 @@ def _read_pass(
     frames = pickers[schemas.TOPIC_WRENCH]
     if frames.last is None:
         raise _Skip("no sensor frame could be read")
-    t_last = frames.last[0]
+    return _Picked(values, sample_t, trace_t, frames.count, frames.last[0])
 
-    # sample frames and the last frame, in time order
-    rows_t = sorted({*sample_t, t_last})
-    for topic in topics[1:]:
-        lost = [t for t in rows_t if t not in values[topic]]
-        if lost:
-            raise _Skip(f"the frame at t = {lost[0]:.6g} s has no {topic} message")
+
+def _sample_arrays(
+    log: RunLog, values: dict[str, dict[float, Any]], rows_t: list[float]
+) -> tuple[RunArrays, TruthArrays | None, list[str]]:
+    """The sample frames as :func:`sample_metrics` takes them, the truth at them (when
+    read) and notes on what the log lacks."""
     taxels = [values[schemas.TOPIC_TAXELS][t] for t in rows_t]
     refs = [values[schemas.TOPIC_REFERENCE][t] for t in rows_t]
-    n = taxels[0][0].size
+    m, n = len(rows_t), taxels[0][0].size
     if any(x[0].size != n for x in taxels) or any(r[1].size != n for r in refs):
         raise _Skip("the taxel count changes within the run, or the reference is not on the taxels")
     yz, index, note = _layout(log, refs[0], n)
     notes = [note] if note else []
     areas = RecordedStation(log.station).taxel_areas_mm2
     threshold = _threshold(log)
-    sub = (
-        areas.shape == (n,)
-        and threshold is not None
-        and all(r[6].size == n for r in refs)
-    )
+    sub = areas.shape == (n,) and threshold is not None and all(r[6].size == n for r in refs)
     if not sub:
         notes.append(
             "no sub-taxel area: the log lacks the taxel areas, the activation threshold or "
             "the reference's taxel forces"
         )
-    truth = None
-    if with_truth:
-        tv = [values[truth_topic][t] for t in rows_t]
-        truth = TruthArrays(
-            force_n=np.array([x[0] for x in tv]),
-            area_mm2=np.array([x[1] for x in tv]),
-            taxel_force_n=np.array([x[2] for x in tv]).reshape(len(rows_t), n),
-            taxel_displacement_mm=np.array([x[3] for x in tv]).reshape(len(rows_t), n),
-            reference_area_mm2=np.array([r[7] for r in refs]),
-        )
-    samples = sample_metrics(
+    run = RunArrays(
         frame_t=np.array(rows_t),
         force_n=np.array([values[schemas.TOPIC_WRENCH][t] for t in rows_t]),
-        taxel_displacement_mm=np.array([x[0] for x in taxels]).reshape(len(rows_t), n),
-        activated=np.array([x[1] for x in taxels]).reshape(len(rows_t), n),
+        taxel_displacement_mm=np.array([x[0] for x in taxels]).reshape(m, n),
+        activated=np.array([x[1] for x in taxels]).reshape(m, n),
         target_force_n=np.array([r[0] for r in refs]),
-        reference_displacement_mm=np.array([r[1] for r in refs]).reshape(len(rows_t), n),
-        reference_activated=np.array([r[2] for r in refs]).reshape(len(rows_t), n),
+        reference_displacement_mm=np.array([r[1] for r in refs]).reshape(m, n),
+        reference_activated=np.array([r[2] for r in refs]).reshape(m, n),
         taxel_yz_mm=yz,
         taxel_index=index,
-        times=times,
-        taxel_force_n=np.array([x[2] for x in taxels]).reshape(len(rows_t), n) if sub else None,
-        reference_taxel_force_n=np.array([r[6] for r in refs]).reshape(len(rows_t), n)
-        if sub
-        else None,
+        taxel_force_n=np.array([x[2] for x in taxels]).reshape(m, n) if sub else None,
+        reference_taxel_force_n=np.array([r[6] for r in refs]).reshape(m, n) if sub else None,
         taxel_area_mm2=areas if sub else None,
         threshold_n=threshold,
-        truth=truth,
         frame_period_s=_frame_period(log),
         crosstalk=_crosstalk(log),
     )
+    truth = None
+    if schemas.TOPIC_TRUE_CONTACT in values:
+        tv = [values[schemas.TOPIC_TRUE_CONTACT][t] for t in rows_t]
+        truth = TruthArrays(
+            force_n=np.array([x[0] for x in tv]),
+            area_mm2=np.array([x[1] for x in tv]),
+            taxel_force_n=np.array([x[2] for x in tv]).reshape(m, n),
+            taxel_displacement_mm=np.array([x[3] for x in tv]).reshape(m, n),
+            reference_area_mm2=np.array([r[7] for r in refs]),
+        )
+    return run, truth, notes
 
+
+def _run_trace(picked: _Picked, yz: np.ndarray) -> RunTrace:
+    """The trace frames that have their taxels and reference, for the figures."""
+    values = picked.values
+    taxels, refs = values[schemas.TOPIC_TAXELS], values[schemas.TOPIC_REFERENCE]
     hull = _HullCache(yz)
-    kept = [
-        t
-        for t in trace_t
-        if t in values[schemas.TOPIC_TAXELS] and t in values[schemas.TOPIC_REFERENCE]
-    ]
-    trace = RunTrace(
+    kept = [t for t in picked.trace_t if t in taxels and t in refs]
+    return RunTrace(
         t=np.array(kept, dtype=float),
         force_n=np.array([values[schemas.TOPIC_WRENCH][t] for t in kept], dtype=float),
-        target_force_n=np.array([values[schemas.TOPIC_REFERENCE][t][0] for t in kept], dtype=float),
-        contact_area_mm2=np.array([hull(values[schemas.TOPIC_TAXELS][t][1]) for t in kept]),
-        reference_area_mm2=np.array([hull(values[schemas.TOPIC_REFERENCE][t][2]) for t in kept]),
+        target_force_n=np.array([refs[t][0] for t in kept], dtype=float),
+        contact_area_mm2=np.array([hull(taxels[t][1]) for t in kept]),
+        reference_area_mm2=np.array([hull(refs[t][2]) for t in kept]),
     )
-    return samples, trace, frames.count, t_last, notes
 
 
 def _number(value: Any) -> float | None:
@@ -671,28 +698,19 @@ def read_run(
         log = open_run(p)
     except LogFormatError as err:
         return SkippedLog(p, _reason(err, p))
-    if log.end is None:
-        return SkippedLog(p, "truncated: the recorder never closed the log (crash or kill)")
-    run = log.run
-    kind = run.get("kind")
-    if kind != "press":
-        if kind == "calibration":
-            return SkippedLog(p, "calibration run, not a press")
-        if isinstance(kind, str) and kind:
-            return SkippedLog(p, f"{kind} run, not a press")
-        return SkippedLog(p, "no run kind in catchctl.run: not a press log")
-    material = run.get("material")
-    if not isinstance(material, str) or not material:
-        return SkippedLog(p, "press log without a material in catchctl.run")
+    why_not = _not_a_press(log)
+    if why_not is not None:
+        return SkippedLog(p, why_not)
+    run, end = log.run, log.end or {}
     record = RunRecord(
         path=p,
         run_id=str(run.get("run_id") or p.parent.name),
-        material=material,
+        material=str(run["material"]),
         condition=_condition(run),
         seed=_integer(run.get("seed")),
         trial=_integer(run.get("trial")),
         stop_reason=log.stop_reason,
-        t_end=_number(log.end.get("t_end")) or 0.0,
+        t_end=_number(end.get("t_end")) or 0.0,
     )
     if record.stopped:
         return record
@@ -709,6 +727,24 @@ def read_run(
     record.fingertip = tip if isinstance(tip, dict) else None
     record.n_taxels = RecordedStation(log.station).taxel_count
     return record
+
+
+def _not_a_press(log: RunLog) -> str | None:
+    """Why a log is not a closed press log with a material (None when it is one)."""
+    if log.end is None:
+        return "truncated: the recorder never closed the log (crash or kill)"
+    run = log.run
+    kind = run.get("kind")
+    if kind != "press":
+        if kind == "calibration":
+            return "calibration run, not a press"
+        if isinstance(kind, str) and kind:
+            return f"{kind} run, not a press"
+        return "no run kind in catchctl.run: not a press log"
+    material = run.get("material")
+    if not isinstance(material, str) or not material:
+        return "press log without a material in catchctl.run"
+    return None
 
 
 # --------------------------------------------------------------------------- many logs

@@ -187,9 +187,9 @@ class _Trace:
         n = self.layout.count
         # imported here, not at the top: a refused press never pays for matplotlib and
         # scipy.spatial, so bad input is answered at once
-        from catchctl.analysis.run_metrics import sample_metrics
+        from catchctl.analysis.run_metrics import RunArrays, sample_metrics
 
-        return sample_metrics(
+        run = RunArrays(
             frame_t=np.array([x.t for x in f]),
             force_n=np.array([x.resultant_force for x in f]),
             taxel_displacement_mm=np.array(
@@ -201,17 +201,16 @@ class _Trace:
             reference_activated=np.array([r[2] for r in self.reference]).reshape(len(f), n),
             taxel_yz_mm=self.yz,
             taxel_index=np.asarray(self.layout.indices),
-            times=times,
             taxel_force_n=np.array([x.taxel_force.astype(np.float32) for x in f]).reshape(
                 len(f), n
             ),
             reference_taxel_force_n=np.array([r[4] for r in self.reference]).reshape(len(f), n),
             taxel_area_mm2=np.asarray(self.layout.areas_mm2, dtype=float),
             threshold_n=self.sensor.threshold_n,
-            truth=self.truth(),
             frame_period_s=self.frame_period_s,
             crosstalk=self.crosstalk,
         )
+        return sample_metrics(run, times, self.truth())
 
     def _drawn_area(
         self, tri: TaxelTriangulation, force: np.ndarray, areas: np.ndarray, crosstalk: float
