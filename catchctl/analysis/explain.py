@@ -70,19 +70,7 @@ def why_paragraph(
     if df.empty:
         return ""
     parts = ["**Why these numbers differ from the paper's** (computed from these runs):"]
-    with_paper = df[df["base_material"].isin(set(paper["material"]))]
-    if len(with_paper):
-        pf = paper[
-            (paper["quantity"] == "fte_N") & paper["material"].isin(with_paper["base_material"])
-        ]
-        pc = paper[
-            (paper["quantity"] == "cde") & paper["material"].isin(with_paper["base_material"])
-        ]
-        parts.append(
-            f"on the materials the paper reports, FTE measured by the fingertip averages "
-            f"{with_paper['fte_N'].mean():.3f} N against the paper's {pf['mean'].mean():.3f} N, "
-            f"CDE {with_paper['cde'].mean():.2f} against {pc['mean'].mean():.2f}."
-        )
+    parts += _against_paper(df, paper)
     truth = df["fte_true_N"].notna() if "fte_true_N" in df else pd.Series(False, index=df.index)
     if not truth.any():
         parts.append(
@@ -91,38 +79,73 @@ def why_paragraph(
         )
         return " ".join(parts)
     dt = df[truth]
+    parts += _fte_split(dt)
+    parts += _noise_budget_sentences(fingertips, n_taxels, float(dt["t_s"].mean()))
+    parts += _cde_area_share(df, dt)
+    return " ".join(parts)
+
+
+def _against_paper(df: pd.DataFrame, paper: pd.DataFrame) -> list[str]:
+    """Mean FTE and CDE beside the paper's, over the materials the paper reports."""
+    with_paper = df[df["base_material"].isin(set(paper["material"]))]
+    if not len(with_paper):
+        return []
+    mine = paper["material"].isin(with_paper["base_material"])
+    pf = paper[(paper["quantity"] == "fte_N") & mine]
+    pc = paper[(paper["quantity"] == "cde") & mine]
+    return [
+        f"on the materials the paper reports, FTE measured by the fingertip averages "
+        f"{with_paper['fte_N'].mean():.3f} N against the paper's {pf['mean'].mean():.3f} N, "
+        f"CDE {with_paper['cde'].mean():.2f} against {pc['mean'].mean():.2f}."
+    ]
+
+
+def _fte_split(dt: pd.DataFrame) -> list[str]:
+    """The measured FTE split into the fingertip's error and the controller's."""
     sensor = _rms(dt["force_n"] - dt["true_force_n"])
     control = _rms(dt["target_force_n"] - dt["true_force_n"])
-    parts.append(
+    return [
         f"Against the plant's truth FTE averages {dt['fte_true_N'].mean():.3f} N: at the "
         f"sample frames the fingertip's own error (measured − true resultant) has rms "
         f"{sensor:.3f} N and the controller's true tracking error rms {control:.3f} N, so "
         f"{'the fingertip' if sensor > control else 'the controller'} dominates the measured FTE."
-    )
+    ]
+
+
+def _noise_budget_sentences(
+    fingertips: Mapping[str, Mapping[str, Any] | None], n_taxels: int, t_s: float
+) -> list[str]:
+    """The first preset's predicted resultant sd at ``t_s`` and its dominant source."""
     tips = {label: tip for label, tip in fingertips.items() if tip}
-    if tips:
-        tip = next(iter(tips.values()))
-        budget = noise_budget(tip, n_taxels, float(dt["t_s"].mean()))
-        total = math.sqrt(sum(v**2 for v in budget.values()))
-        if total > 0:
-            top = max(budget, key=lambda k: budget[k])
-            listing = ", ".join(f"{k} {v:.3f}" for k, v in budget.items() if v > 0)
-            parts.append(
-                f"The fingertip preset `{tip.get('name', '?')}` predicts a resultant sd of "
-                f"{total:.3f} N at t = {dt['t_s'].mean():g} s ({listing} N); {top} dominates "
-                f"({100 * budget[top] ** 2 / total**2:.0f} % of the variance); skin creep, "
-                "crosstalk, latency and drops act only while the force changes."
-            )
-        else:
-            parts.append(f"The fingertip preset `{tip.get('name', '?')}` adds no noise.")
-        if len({t.get("name") for t in tips.values()}) > 1:
-            parts.append("(The groups used different presets; the budget is the first's.)")
+    if not tips:
+        return []
+    tip = next(iter(tips.values()))
+    budget = noise_budget(tip, n_taxels, t_s)
+    total = math.sqrt(sum(v**2 for v in budget.values()))
+    if total > 0:
+        top = max(budget, key=lambda k: budget[k])
+        listing = ", ".join(f"{k} {v:.3f}" for k, v in budget.items() if v > 0)
+        out = [
+            f"The fingertip preset `{tip.get('name', '?')}` predicts a resultant sd of "
+            f"{total:.3f} N at t = {t_s:g} s ({listing} N); {top} dominates "
+            f"({100 * budget[top] ** 2 / total**2:.0f} % of the variance); skin creep, "
+            "crosstalk, latency and drops act only while the force changes."
+        ]
+    else:
+        out = [f"The fingertip preset `{tip.get('name', '?')}` adds no noise."]
+    if len({t.get("name") for t in tips.values()}) > 1:
+        out.append("(The groups used different presets; the budget is the first's.)")
+    return out
+
+
+def _cde_area_share(df: pd.DataFrame, dt: pd.DataFrame) -> list[str]:
+    """The share of the measured CDE that is its area term, and the CDE against the truth."""
     area = 0.6 * pd.to_numeric(df["cde_area_mm2"], errors="coerce")
     cde = pd.to_numeric(df["cde"], errors="coerce")
-    if cde.sum() > 0:
-        parts.append(
-            f"Of the measured CDE, the area term 0.6·ε_area (hull of activated taxels) is "
-            f"{100 * area.sum() / cde.sum():.0f} %; against the truth CDE averages "
-            f"{pd.to_numeric(dt['cde_true'], errors='coerce').mean():.3f}."
-        )
-    return " ".join(parts)
+    if not cde.sum() > 0:
+        return []
+    return [
+        f"Of the measured CDE, the area term 0.6·ε_area (hull of activated taxels) is "
+        f"{100 * area.sum() / cde.sum():.0f} %; against the truth CDE averages "
+        f"{pd.to_numeric(dt['cde_true'], errors='coerce').mean():.3f}."
+    ]

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -326,19 +327,7 @@ def table2(
     them (a run whose CDE is NaN, e.g. with no activated taxel, lowers ``n``). ``sd`` of a
     single value is NaN. Materials are normalised with :func:`material_key`.
     """
-    required = ["material", "t_s"]
-    missing = [c for c in required if c not in df.columns]
-    if quantities is None:
-        missing += [q for q in TABLE2_QUANTITIES if q not in df.columns]
-        qs = tuple(q for q in QUANTITIES if q in df.columns)
-    else:
-        qs = tuple(quantities)
-        missing += [q for q in qs if q not in df.columns]
-        unknown = [q for q in qs if q not in QUANTITIES]
-        if unknown:
-            raise InputError(f"unknown quantity {unknown}; known: {list(QUANTITIES)}")
-    if missing:
-        raise InputError(f"metrics table lacks column(s) {missing}")
+    qs = _quantities(df, quantities)
     data = df.copy()
     data["material"] = data["material"].map(material_key)
     data["t_s"] = pd.to_numeric(data["t_s"], errors="coerce")
@@ -352,30 +341,58 @@ def table2(
         if paper is None
         else paper.assign(material=paper["material"].map(material_key))
     )
-
-    rows = []
-    for m in materials:
-        dm = data[data["material"] == m]
-        for q in qs:
-            vals_all = pd.to_numeric(dm[q], errors="coerce")
-            pq = paper_df[(paper_df["material"] == m) & (paper_df["quantity"] == q)]
-            for t in ts:
-                v = vals_all[np.isclose(dm["t_s"], t, atol=_TIME_ATOL)].dropna()
-                n = int(v.size)
-                hit = pq[np.isclose(pq["t_s"].astype(float), t, atol=_TIME_ATOL)]
-                rows.append(
-                    {
-                        "material": m,
-                        "quantity": q,
-                        "t_s": t,
-                        "mean": float(v.mean()) if n else np.nan,
-                        "sd": float(v.std(ddof=1)) if n > 1 else np.nan,
-                        "n": n,
-                        "paper_mean": float(hit["mean"].iloc[0]) if len(hit) else np.nan,
-                        "paper_sd": float(hit["sd"].iloc[0]) if len(hit) else np.nan,
-                    }
-                )
+    rows = [
+        row
+        for m in materials
+        for q in qs
+        for row in _cells(data[data["material"] == m], m, q, ts, paper_df)
+    ]
     stats = pd.DataFrame(
         rows, columns=["material", "quantity", "t_s", "mean", "sd", "n", "paper_mean", "paper_sd"]
     )
     return Table2(stats, materials, ts, qs)
+
+
+def _quantities(df: pd.DataFrame, quantities: Sequence[str] | None) -> tuple[str, ...]:
+    """The quantities to tabulate; a table without them (or without ``material`` and
+    ``t_s``) is refused, and so is an unknown quantity."""
+    missing = [c for c in ("material", "t_s") if c not in df.columns]
+    if quantities is None:
+        missing += [q for q in TABLE2_QUANTITIES if q not in df.columns]
+        qs = tuple(q for q in QUANTITIES if q in df.columns)
+    else:
+        qs = tuple(quantities)
+        missing += [q for q in qs if q not in df.columns]
+        unknown = [q for q in qs if q not in QUANTITIES]
+        if unknown:
+            raise InputError(f"unknown quantity {unknown}; known: {list(QUANTITIES)}")
+    if missing:
+        raise InputError(f"metrics table lacks column(s) {missing}")
+    return qs
+
+
+def _cells(
+    dm: pd.DataFrame, material: str, q: str, ts: Sequence[float], paper_df: pd.DataFrame
+) -> list[dict[str, Any]]:
+    """Mean, sd (ddof = 1) and n of quantity ``q`` of one material at each time, with the
+    paper's values where it has them."""
+    vals_all = pd.to_numeric(dm[q], errors="coerce")
+    pq = paper_df[(paper_df["material"] == material) & (paper_df["quantity"] == q)]
+    rows = []
+    for t in ts:
+        v = vals_all[np.isclose(dm["t_s"], t, atol=_TIME_ATOL)].dropna()
+        n = int(v.size)
+        hit = pq[np.isclose(pq["t_s"].astype(float), t, atol=_TIME_ATOL)]
+        rows.append(
+            {
+                "material": material,
+                "quantity": q,
+                "t_s": t,
+                "mean": float(v.mean()) if n else np.nan,
+                "sd": float(v.std(ddof=1)) if n > 1 else np.nan,
+                "n": n,
+                "paper_mean": float(hit["mean"].iloc[0]) if len(hit) else np.nan,
+                "paper_sd": float(hit["sd"].iloc[0]) if len(hit) else np.nan,
+            }
+        )
+    return rows
