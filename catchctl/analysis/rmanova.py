@@ -493,71 +493,95 @@ def mauchly(blocks: Sequence[np.ndarray], factor: str = "within") -> Sphericity:
     p = k - 1
     n_total = sum(b.shape[0] for b in blocks)
     nu = n_total - len(blocks)
-    nan = _nan()
-    if p < 1:
-        return Sphericity(factor, nan, nan, nan, nan, nan, nan, nan, nan, p, nu,
-                          f"{NOT_COMPUTABLE}: fewer than 2 levels")  # fmt: skip
-    eps_lb = 1.0 / p
-    if p == 1:
-        return Sphericity(factor, 1.0, 0.0, 0.0, nan, nan, 1.0, 1.0, 1.0, p, nu,
-                          "2 levels: sphericity holds trivially (ε = 1, no test)")  # fmt: skip
-    if nu < p:
-        return Sphericity(
-            factor, nan, nan, nan, nan, nan, nan, nan, nan, p, nu,
-            f"{NOT_COMPUTABLE}: error df ν = {nu} is smaller than the effect's df p = {p} "
-            f"(need at least {p + len(blocks)} complete subjects); no sphericity test or "
-            "correction",
-        )  # fmt: skip
+    trivial = _trivial_sphericity(factor, p, nu, len(blocks))
+    if trivial is not None:
+        return trivial
     resid = np.vstack([b - b.mean(axis=0) for b in blocks])
     c = _contrasts(k)
     m = c.T @ (resid.T @ resid / nu) @ c
     tr = float(np.trace(m))
-    scale = float(np.sum(np.vstack(blocks) ** 2))
-    if tr <= _ZERO_SS_RTOL * max(scale, np.finfo(float).tiny):
-        return Sphericity(
-            factor, nan, nan, nan, nan, nan, nan, nan, nan, p, nu,
-            f"{NOT_COMPUTABLE}: no within-subject variance (every subject has the same "
-            "profile up to a constant)",
+    degenerate = _degenerate_contrasts(m, tr, p, float(np.sum(np.vstack(blocks) ** 2)))
+    if degenerate:
+        return _nan_sphericity(factor, p, nu, degenerate)
+    eps_gg = min(1.0, tr**2 / (p * float(np.trace(m @ m))))
+    denom = p * (nu - p * eps_gg)
+    eps_hf = 1.0 if denom <= 0 else min(1.0, ((nu + 1) * p * eps_gg - 2) / denom)
+    w, chi2, f, p2, p1, note = _mauchly_chi2(m, tr, p, nu)
+    return Sphericity(factor, w, chi2, f, p2, p1, eps_gg, eps_hf, 1.0 / p, p, nu, note)
+
+
+def _nan_sphericity(factor: str, p: int, nu: int, note: str) -> Sphericity:
+    nan = _nan()
+    return Sphericity(factor, nan, nan, nan, nan, nan, nan, nan, nan, p, nu, note)
+
+
+def _trivial_sphericity(factor: str, p: int, nu: int, groups: int) -> Sphericity | None:
+    """The result when there is nothing to test: fewer than 2 levels, 2 levels (ε = 1),
+    or fewer error df than the effect's; None otherwise."""
+    if p < 1:
+        return _nan_sphericity(factor, p, nu, f"{NOT_COMPUTABLE}: fewer than 2 levels")
+    if p == 1:
+        nan = _nan()
+        return Sphericity(factor, 1.0, 0.0, 0.0, nan, nan, 1.0, 1.0, 1.0, p, nu,
+                          "2 levels: sphericity holds trivially (ε = 1, no test)")  # fmt: skip
+    if nu < p:
+        return _nan_sphericity(
+            factor, p, nu,
+            f"{NOT_COMPUTABLE}: error df ν = {nu} is smaller than the effect's df p = {p} "
+            f"(need at least {p + groups} complete subjects); no sphericity test or "
+            "correction",
         )  # fmt: skip
+    return None
+
+
+def _degenerate_contrasts(m: np.ndarray, tr: float, p: int, scale: float) -> str:
+    """Why the contrast covariance ``m`` admits no test (no within-subject variance, or
+    singular), else ""."""
+    if tr <= _ZERO_SS_RTOL * max(scale, np.finfo(float).tiny):
+        return (
+            f"{NOT_COMPUTABLE}: no within-subject variance (every subject has the same "
+            "profile up to a constant)"
+        )
     eig = np.linalg.eigvalsh((m + m.T) / 2)
     rank = int(np.sum(eig > _SINGULAR_RTOL * float(eig.max())))
     if rank < p:
         # W = det M / (tr M / p)^p is 0 (or rounding noise) and its χ² infinite: a
         # p-value of 1e-19 from that says only that the data are degenerate
-        return Sphericity(
-            factor, nan, nan, nan, nan, nan, nan, nan, nan, p, nu,
+        return (
             f"{NOT_COMPUTABLE}: the covariance of the {p} contrasts is singular (rank "
             f"{rank}): the data are degenerate (constant levels, or the variation of too "
-            "few subjects); no sphericity test or correction",
-        )  # fmt: skip
-    eps_gg = min(1.0, tr**2 / (p * float(np.trace(m @ m))))
-    denom = p * (nu - p * eps_gg)
-    eps_hf = 1.0 if denom <= 0 else min(1.0, ((nu + 1) * p * eps_gg - 2) / denom)
+            "few subjects); no sphericity test or correction"
+        )
+    return ""
+
+
+def _mauchly_chi2(
+    m: np.ndarray, tr: float, p: int, nu: int
+) -> tuple[float, float, float, float, float, str]:
+    """Mauchly's W, χ², its df f, the p-value with Anderson's second-order term, the
+    first-order p-value and a note (docs/analysis.md §5.4)."""
+    nan = _nan()
     f = p * (p + 1) / 2 - 1
     det = float(np.linalg.det(m))
     w = det / (tr / p) ** p
     factor_nu = nu - (2 * p * p + p + 2) / (6 * p)
-    note = ""
     if w <= 0 or factor_nu <= 0:
-        w = max(w, 0.0)
-        chi2 = p1 = p2 = nan
         note = (
             f"Mauchly's χ² {NOT_COMPUTABLE}: the contrast covariance is singular"
             if factor_nu > 0
             else f"Mauchly's χ² {NOT_COMPUTABLE}: ν = {nu} too small for the approximation"
         )
-    else:
-        w = min(w, 1.0)
-        chi2 = -factor_nu * math.log(w)
-        p1 = float(stats.chi2.sf(chi2, f))
-        rho = factor_nu / nu
-        omega2 = (
-            (p + 2) * (p - 1) * (p - 2) * (2 * p**3 + 6 * p**2 + 3 * p + 2)
-            / (288 * p**2 * nu**2 * rho**2)
-        )  # fmt: skip
-        p2 = p1 + omega2 * (float(stats.chi2.sf(chi2, f + 4)) - p1)
-        p2 = min(1.0, max(0.0, p2))
-    return Sphericity(factor, w, chi2, f, p2, p1, eps_gg, eps_hf, eps_lb, p, nu, note)
+        return max(w, 0.0), nan, f, nan, nan, note
+    w = min(w, 1.0)
+    chi2 = -factor_nu * math.log(w)
+    p1 = float(stats.chi2.sf(chi2, f))
+    rho = factor_nu / nu
+    omega2 = (
+        (p + 2) * (p - 1) * (p - 2) * (2 * p**3 + 6 * p**2 + 3 * p + 2)
+        / (288 * p**2 * nu**2 * rho**2)
+    )  # fmt: skip
+    p2 = p1 + omega2 * (float(stats.chi2.sf(chi2, f + 4)) - p1)
+    return w, chi2, f, min(1.0, max(0.0, p2)), p1, ""
 
 
 # --------------------------------------------------------------------------- ANOVA core
@@ -665,52 +689,19 @@ def rm_anova(
     """
     label = subject_label or subject
     wide = _complete_cases(df, dv, within, subject, None)
-    names = [(within, "within")]
     design = "one-way within"
     y = wide.blocks[0]
     n, k = y.shape
-    if k < 2:
-        return _empty_result(dv, design, label, within, wide, None, names,
-                             f"{within} has fewer than 2 levels")  # fmt: skip
-    if n < 2:
-        return _empty_result(dv, design, label, within, wide, None, names,
-                             f"fewer than 2 complete subjects ({n})")  # fmt: skip
-    gm = y.mean()
-    row = y.mean(axis=1, keepdims=True)
-    col = y.mean(axis=0, keepdims=True)
-    ss_b = float(n * np.sum((col - gm) ** 2))
-    ss_s = float(k * np.sum((row - gm) ** 2))
-    ss_bs = float(np.sum((y - row - col + gm) ** 2))
-    df1, df2 = k - 1, (n - 1) * (k - 1)
-    scale = float(np.sum(y**2))
-    f_val, p_val, note = _f_test(ss_b, df1, ss_bs, df2, scale)
+    too_small = _too_small(
+        (k < 2, f"{within} has fewer than 2 levels"),
+        (n < 2, f"fewer than 2 complete subjects ({n})"),
+    )
+    if too_small:
+        names = [(within, "within")]
+        return _empty_result(dv, design, label, within, wide, None, names, too_small)
     degenerate = degenerate_data(y, wide.levels, within)
-    one_cell = any("F is 1 by construction" in d for d in degenerate)
-    if one_cell and np.isfinite(f_val):
-        f_val, p_val = _nan(), _nan()
-        note = f"{NOT_COMPUTABLE}: degenerate data ({degenerate[-1]})"
-    if np.isfinite(f_val):
-        # The reported F-test is statsmodels'; the SS above feed the effect sizes and
-        # corrections (the tests check that both agree).
-        long = pd.DataFrame(
-            {
-                "subject": np.repeat(np.arange(n), k),
-                "level": np.tile(np.arange(k), n),
-                "y": y.ravel(),
-            }
-        )
-        tab = AnovaRM(long, "y", "subject", within=["level"]).fit().anova_table
-        f_val = float(tab["F Value"].iloc[0])
-        df1, df2 = float(tab["Num DF"].iloc[0]), float(tab["Den DF"].iloc[0])
-        p_val = float(tab["Pr > F"].iloc[0])
     sph = mauchly([y], within)
-    denom_g = ss_b + ss_s + ss_bs
-    effect = Effect(
-        within, "within", ss_b, df1, df2, ss_b / df1, ss_bs / df2, f"{within} × {label}",
-        f_val, p_val,
-        _ratio(ss_b, ss_b + ss_bs, scale), _ratio(ss_b, denom_g, scale),
-        note=note, **_corrected(f_val, df1, df2, sph),
-    )  # fmt: skip
+    effect = _one_way_effect(y, within, label, degenerate, sph)
     messages = list(wide.messages)
     messages.extend(f"degenerate data: {d}" for d in degenerate)
     if sph.note:
@@ -720,6 +711,56 @@ def rm_anova(
         tuple(wide.dropped), tuple(messages),
         _assumptions(None, checked_sphericity=np.isfinite(sph.eps_gg)),
     )  # fmt: skip
+
+
+def _one_way_effect(
+    y: np.ndarray, within: str, label: str, degenerate: list[str], sph: Sphericity
+) -> Effect:
+    """The within effect of a subjects × levels table ``y`` (docs/analysis.md §5.2)."""
+    n, k = y.shape
+    gm = y.mean()
+    row = y.mean(axis=1, keepdims=True)
+    col = y.mean(axis=0, keepdims=True)
+    ss_b = float(n * np.sum((col - gm) ** 2))
+    ss_s = float(k * np.sum((row - gm) ** 2))
+    ss_bs = float(np.sum((y - row - col + gm) ** 2))
+    df1, df2 = k - 1, (n - 1) * (k - 1)
+    scale = float(np.sum(y**2))
+    f_val, p_val, note = _f_test(ss_b, df1, ss_bs, df2, scale)
+    one_cell = any("F is 1 by construction" in d for d in degenerate)
+    if one_cell and np.isfinite(f_val):
+        f_val, p_val = _nan(), _nan()
+        note = f"{NOT_COMPUTABLE}: degenerate data ({degenerate[-1]})"
+    if np.isfinite(f_val):
+        # The reported F-test is statsmodels'; the SS above feed the effect sizes and
+        # corrections (the tests check that both agree).
+        f_val, df1, df2, p_val = _anova_rm(y)
+    denom_g = ss_b + ss_s + ss_bs
+    return Effect(
+        within, "within", ss_b, df1, df2, ss_b / df1, ss_bs / df2, f"{within} × {label}",
+        f_val, p_val,
+        _ratio(ss_b, ss_b + ss_bs, scale), _ratio(ss_b, denom_g, scale),
+        note=note, **_corrected(f_val, df1, df2, sph),
+    )  # fmt: skip
+
+
+def _anova_rm(y: np.ndarray) -> tuple[float, float, float, float]:
+    """statsmodels' AnovaRM on a subjects × levels table: F, df1, df2, p."""
+    n, k = y.shape
+    long = pd.DataFrame(
+        {
+            "subject": np.repeat(np.arange(n), k),
+            "level": np.tile(np.arange(k), n),
+            "y": y.ravel(),
+        }
+    )
+    tab = AnovaRM(long, "y", "subject", within=["level"]).fit().anova_table
+    return (
+        float(tab["F Value"].iloc[0]),
+        float(tab["Num DF"].iloc[0]),
+        float(tab["Den DF"].iloc[0]),
+        float(tab["Pr > F"].iloc[0]),
+    )
 
 
 def _ratio(num: float, den: float, scale: float) -> float:
@@ -763,48 +804,98 @@ def mixed_anova(
     """
     label = subject_label or f"{subject} within {between}"
     wide = _complete_cases(df, dv, within, subject, between)
-    a_name, b_name, ab_name = between, within, f"{between}:{within}"
-    names = [(a_name, "between"), (b_name, "within"), (ab_name, "interaction")]
+    names = [(between, "between"), (within, "within"), (f"{between}:{within}", "interaction")]
     design = "mixed (split-plot)"
-    g = len(wide.blocks)
-    k = len(wide.levels)
+    g, k = len(wide.blocks), len(wide.levels)
     n_j = np.array([b.shape[0] for b in wide.blocks])
     n_tot = int(n_j.sum())
-    if g < 2:
-        return _empty_result(dv, design, label, within, wide, between, names,
-                             f"fewer than 2 {between} groups with complete subjects")  # fmt: skip
-    if k < 2:
-        return _empty_result(dv, design, label, within, wide, between, names,
-                             f"{within} has fewer than 2 levels")  # fmt: skip
-    if n_tot - g < 1:
-        return _empty_result(dv, design, label, within, wide, between, names,
-                             "no group has 2 complete subjects (no error df)")  # fmt: skip
-    ally = np.vstack(wide.blocks)
-    gm = ally.mean()
-    cell = np.array([b.mean(axis=0) for b in wide.blocks])  # g × k
+    too_small = _too_small(
+        (g < 2, f"fewer than 2 {between} groups with complete subjects"),
+        (k < 2, f"{within} has fewer than 2 levels"),
+        (n_tot - g < 1, "no group has 2 complete subjects (no error df)"),
+    )
+    if too_small:
+        return _empty_result(dv, design, label, within, wide, between, names, too_small)
+    sph = mauchly(wide.blocks, within)
+    effects = _split_plot_effects(wide.blocks, n_j, names, within, label, sph)
+    messages = _split_plot_messages(wide, n_j, between, within, sph)
+    return RMAnovaResult(
+        dv, design, label, within, tuple(wide.levels), between, tuple(wide.groups), n_tot,
+        tuple(effects), sph, tuple(wide.dropped), tuple(messages),
+        _assumptions(between, checked_sphericity=np.isfinite(sph.eps_gg)),
+    )  # fmt: skip
+
+
+def _too_small(*cases: tuple[bool, str]) -> str:
+    """The reason of the first case that holds ("" when none does)."""
+    return next((why for holds, why in cases if holds), "")
+
+
+def _split_plot_messages(
+    wide: _Wide, n_j: np.ndarray, between: str, within: str, sph: Sphericity
+) -> list[str]:
+    """What the mixed design's result says beside its effects: dropped subjects, unequal
+    group sizes, degenerate groups, sphericity's note."""
+    messages = list(wide.messages)
+    if len(set(n_j.tolist())) > 1:
+        messages.append(
+            f"unequal group sizes {dict(zip(map(str, wide.groups), n_j.tolist(), strict=True))}: "
+            f"{between} is tested on weighted means (Type I/II sums of squares)"
+        )
+    for grp, block in zip(wide.groups, wide.blocks, strict=True):
+        messages.extend(
+            f"degenerate data ({between} {grp}): {d}"
+            for d in degenerate_data(block, wide.levels, within)
+        )
+    if sph.note:
+        messages.append(f"sphericity: {sph.note}")
+    return messages
+
+
+def _split_plot_ss(
+    blocks: Sequence[np.ndarray], n_j: np.ndarray
+) -> tuple[float, float, float, float, float]:
+    """SS_A, SS_S/A, SS_B, SS_AB, SS_BS/A of a split-plot design (docs/analysis.md §5.2)."""
+    k = blocks[0].shape[1]
+    n_tot = int(n_j.sum())
+    gm = np.vstack(blocks).mean()
+    cell = np.array([b.mean(axis=0) for b in blocks])  # g × k
     gmean = cell.mean(axis=1)  # group means (each subject has all k cells)
     tmean = (n_j[:, None] * cell).sum(axis=0) / n_tot
     ss_a = float(k * np.sum(n_j * (gmean - gm) ** 2))
     ss_sa = float(
-        sum(
-            k * np.sum((b.mean(axis=1) - gj) ** 2) for b, gj in zip(wide.blocks, gmean, strict=True)
-        )
+        sum(k * np.sum((b.mean(axis=1) - gj) ** 2) for b, gj in zip(blocks, gmean, strict=True))
     )
     ss_b = float(n_tot * np.sum((tmean - gm) ** 2))
     ss_ab = float(np.sum(n_j[:, None] * (cell - gmean[:, None] - tmean[None, :] + gm) ** 2))
     ss_bsa = float(
         sum(
             np.sum((b - b.mean(axis=1, keepdims=True) - cj[None, :] + gj) ** 2)
-            for b, cj, gj in zip(wide.blocks, cell, gmean, strict=True)
+            for b, cj, gj in zip(blocks, cell, gmean, strict=True)
         )
     )
+    return ss_a, ss_sa, ss_b, ss_ab, ss_bsa
+
+
+def _split_plot_effects(
+    blocks: Sequence[np.ndarray],
+    n_j: np.ndarray,
+    names: Sequence[tuple[str, str]],
+    within: str,
+    label: str,
+    sph: Sphericity,
+) -> list[Effect]:
+    """The between, within and interaction effects with their F-tests, effect sizes and
+    (within effects) sphericity corrections."""
+    g, k, n_tot = len(blocks), blocks[0].shape[1], int(n_j.sum())
+    ss_a, ss_sa, ss_b, ss_ab, ss_bsa = _split_plot_ss(blocks, n_j)
     df_a, df_sa = g - 1, n_tot - g
     df_b, df_ab, df_bsa = k - 1, (g - 1) * (k - 1), (n_tot - g) * (k - 1)
-    scale = float(np.sum(ally**2))
-    sph = mauchly(wide.blocks, within)
+    scale = float(np.sum(np.vstack(blocks) ** 2))
     # All factors manipulated (Olejnik & Algina 2003, Table 2): every effect's
     # generalized η² has the two subject error terms in its denominator.
     err_all = ss_sa + ss_bsa
+    (a_name, _), (b_name, _), (ab_name, _) = names
     effects = []
     for name, kind, ss, d1, sse, d2, term in (
         (a_name, "between", ss_a, df_a, ss_sa, df_sa, f"{label}"),
@@ -819,24 +910,7 @@ def mixed_anova(
                 _ratio(ss, ss + sse, scale), _ratio(ss, ss + err_all, scale), note=note, **corr,
             )  # type: ignore[arg-type]
         )  # fmt: skip
-    messages = list(wide.messages)
-    if len(set(n_j.tolist())) > 1:
-        messages.append(
-            f"unequal group sizes {dict(zip(map(str, wide.groups), n_j.tolist(), strict=True))}: "
-            f"{between} is tested on weighted means (Type I/II sums of squares)"
-        )
-    for grp, block in zip(wide.groups, wide.blocks, strict=True):
-        messages.extend(
-            f"degenerate data ({between} {grp}): {d}"
-            for d in degenerate_data(block, wide.levels, within)
-        )
-    if sph.note:
-        messages.append(f"sphericity: {sph.note}")
-    return RMAnovaResult(
-        dv, design, label, within, tuple(wide.levels), between, tuple(wide.groups), n_tot,
-        tuple(effects), sph, tuple(wide.dropped), tuple(messages),
-        _assumptions(between, checked_sphericity=np.isfinite(sph.eps_gg)),
-    )  # fmt: skip
+    return effects
 
 
 def rm_anova_by(
