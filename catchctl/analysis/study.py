@@ -421,28 +421,8 @@ def analyse(results: Sequence[RunRecord | SkippedLog], times: Sequence[float]) -
         load_paper_table2(),
     )
     notes.extend(_missing_notes(df, groups))
-    sizes = {label: len(g.runs) for label, g in groups.items()}
-    if len(set(sizes.values())) > 1:
-        listing = ", ".join(f"{k} {v}" for k, v in sizes.items())
-        notes.append(f"the groups have different numbers of trials: {listing}")
-    conditions = {g.condition for g in groups.values()}
-    if len(groups) > 1 and len(conditions) > 1:
-        notes.append(
-            "the groups differ in condition (profile, target force or gains) as well as in "
-            "material: the material effect of the material × time ANOVA includes the condition"
-        )
-    for label in groups:
-        part = df[df["material"] == label]
-        study.anova[label] = {}
-        study.posthoc[label] = {}
-        for dv in ANOVA_DVS:
-            study.anova[label][dv] = rm_anova(
-                part, dv, within="t_s", subject="trial", subject_label=f"trial ({label})"
-            )
-            study.posthoc[label][dv] = posthoc_paired(part, dv, within="t_s", subject="trial")
-            for m in study.anova[label][dv].messages:
-                if m.startswith("degenerate data") or "singular" in m:
-                    notes.append(f"{label}, {_DV_WORDS[dv]}: {m}")
+    notes.extend(_design_notes(groups))
+    _within_tests(study, df)
     if any(len(g.runs) > MAX_TRACES_PER_GROUP for g in groups.values()):
         notes.append(
             f"the trace figures draw the first {MAX_TRACES_PER_GROUP} trials of each group; "
@@ -457,6 +437,39 @@ def analyse(results: Sequence[RunRecord | SkippedLog], times: Sequence[float]) -
     else:
         notes.append("one group only: no material × time ANOVA")
     return study
+
+
+def _design_notes(groups: dict[str, Group]) -> list[str]:
+    """Notes on an unbalanced design: groups of different sizes or conditions."""
+    notes = []
+    sizes = {label: len(g.runs) for label, g in groups.items()}
+    if len(set(sizes.values())) > 1:
+        listing = ", ".join(f"{k} {v}" for k, v in sizes.items())
+        notes.append(f"the groups have different numbers of trials: {listing}")
+    conditions = {g.condition for g in groups.values()}
+    if len(groups) > 1 and len(conditions) > 1:
+        notes.append(
+            "the groups differ in condition (profile, target force or gains) as well as in "
+            "material: the material effect of the material × time ANOVA includes the condition"
+        )
+    return notes
+
+
+def _within_tests(study: Study, df: pd.DataFrame) -> None:
+    """The time ANOVA and the post-hoc tests of every group and dependent variable, into
+    ``study``; their degenerate-data and singularity messages become notes."""
+    for label in study.groups:
+        part = df[df["material"] == label]
+        study.anova[label] = {}
+        study.posthoc[label] = {}
+        for dv in ANOVA_DVS:
+            study.anova[label][dv] = rm_anova(
+                part, dv, within="t_s", subject="trial", subject_label=f"trial ({label})"
+            )
+            study.posthoc[label][dv] = posthoc_paired(part, dv, within="t_s", subject="trial")
+            for m in study.anova[label][dv].messages:
+                if m.startswith("degenerate data") or "singular" in m:
+                    study.notes.append(f"{label}, {_DV_WORDS[dv]}: {m}")
 
 
 # --------------------------------------------------------------------------- step 3
@@ -575,13 +588,35 @@ def _md_escape(text: str) -> str:
 
 def report_markdown(study: Study) -> str:
     """The report: what was read, skipped and kept apart, Table II, the statistics."""
-    out = ["# catchctl analyze", ""]
-    times = ", ".join(f"{t:g}" for t in study.times)
-    n_runs = len(study.runs)
+    out = _md_inputs(study)
+    if study.table is None:
+        out.append("No completed press run: no table, no statistics.")
+        return "\n".join(out) + "\n"
     out += [
-        f"{study.n_logs} log file(s) examined: {n_runs} completed press run(s) analysed, "
-        f"{len(study.stopped)} stopped early (kept apart), {len(study.skipped)} skipped. "
-        f"Sample times: {times} s.",
+        "## Table II",
+        "",
+        "FTE = |F_target − F| of the resultant force (N) in the first frame at or after each "
+        "sample time; CDE = 0.4·ε_dist (mm) + 0.6·ε_area (mm²) as in the paper, its two "
+        "parts below in their own units. Mean ± sd (ddof = 1) over trials.",
+        "",
+        study.table.to_markdown(),
+        study.why,
+        "",
+    ]
+    out += _md_statistics(study)
+    return "\n".join(out)
+
+
+def _md_inputs(study: Study) -> list[str]:
+    """The report's first part: files examined, groups and trials, runs stopped early,
+    files skipped, notes."""
+    times = ", ".join(f"{t:g}" for t in study.times)
+    out = [
+        "# catchctl analyze",
+        "",
+        f"{study.n_logs} log file(s) examined: {len(study.runs)} completed press run(s) "
+        f"analysed, {len(study.stopped)} stopped early (kept apart), {len(study.skipped)} "
+        f"skipped. Sample times: {times} s.",
         "",
         "## Groups and trials",
         "",
@@ -609,19 +644,12 @@ def report_markdown(study: Study) -> str:
         out += ["## Notes", ""]
         out += [f"- {n}" for n in study.notes]
         out.append("")
-    if study.table is None:
-        out.append("No completed press run: no table, no statistics.")
-        return "\n".join(out) + "\n"
-    out += [
-        "## Table II",
-        "",
-        "FTE = |F_target − F| of the resultant force (N) in the first frame at or after each "
-        "sample time; CDE = 0.4·ε_dist (mm) + 0.6·ε_area (mm²) as in the paper, its two "
-        "parts below in their own units. Mean ± sd (ddof = 1) over trials.",
-        "",
-        study.table.to_markdown(),
-        study.why,
-        "",
+    return out
+
+
+def _md_statistics(study: Study) -> list[str]:
+    """The report's statistics: the design, the assumptions, every test."""
+    out = [
         "## Statistics",
         "",
         f"- **Subject**: the {SUBJECT}. **Within factor**: the sample time. Trial numbers: "
@@ -636,11 +664,9 @@ def report_markdown(study: Study) -> str:
         "error df n − 1 is smaller than the effect's df, or zero error variance).",
         "",
     ]
+    results = [res for per in study.anova.values() for res in per.values()]
     assumptions: list[str] = []
-    for per in study.anova.values():
-        for res in per.values():
-            assumptions += [a for a in res.assumptions if a not in assumptions]
-    for res in study.mixed.values():
+    for res in [*results, *study.mixed.values()]:
         assumptions += [a for a in res.assumptions if a not in assumptions]
     if assumptions:
         out += ["Assumptions:", ""] + [f"- {a}" for a in assumptions] + [""]
@@ -648,26 +674,32 @@ def report_markdown(study: Study) -> str:
         out += [f"### {label}", ""]
         for dv, res in per.items():
             out += ["```", res.summary(), "```", ""]
-            ph = study.posthoc[label][dv].table
-            if len(ph):
-                out += [
-                    f"Post-hoc ({_DV_WORDS[dv]}): paired t-tests, Holm",
-                    "",
-                    "| a (s) | b (s) | n | mean a − b | t | df | p | p Holm | note |",
-                    "|---:|---:|---:|---:|---:|---:|---:|---:|---|",
-                ]
-                for row in ph.itertuples():
-                    out.append(
-                        f"| {row.level_a:g} | {row.level_b:g} | {row.n} | {_f(row.mean_diff)} | "
-                        f"{_f(row.t)} | {row.df:g} | {_f(row.p_unc)} | {_f(row.p_holm)} | "
-                        f"{_md_escape(row.note)} |"
-                    )
-                out.append("")
+            out += _md_posthoc(dv, study.posthoc[label][dv].table)
     if study.mixed:
         out += ["### material × time", ""]
         for res in study.mixed.values():
             out += ["```", res.summary(), "```", ""]
-    return "\n".join(out)
+    return out
+
+
+def _md_posthoc(dv: str, ph: pd.DataFrame) -> list[str]:
+    """One group's post-hoc table for ``dv`` (nothing when it has no pair)."""
+    if not len(ph):
+        return []
+    out = [
+        f"Post-hoc ({_DV_WORDS[dv]}): paired t-tests, Holm",
+        "",
+        "| a (s) | b (s) | n | mean a − b | t | df | p | p Holm | note |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for row in ph.itertuples():
+        out.append(
+            f"| {row.level_a:g} | {row.level_b:g} | {row.n} | {_f(row.mean_diff)} | "
+            f"{_f(row.t)} | {row.df:g} | {_f(row.p_unc)} | {_f(row.p_holm)} | "
+            f"{_md_escape(row.note)} |"
+        )
+    out.append("")
+    return out
 
 
 def _f(x: float) -> str:
