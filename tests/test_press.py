@@ -63,11 +63,10 @@ def test_closed_loop_tracks_force_within_five_percent(name, table2_runs):
     against the plant's true resultant (the ground truth no sensor noise hides), under
     the library's default reading (the contact layer: the sample relaxes and creeps)."""
     result = table2_runs[name]
-    s = result.summary
-    assert s["completed"] and s["stop_reason"] is None
-    assert s["metrics_against"] == "measured and ground truth"
-    target = s["target_force_n"]
-    for row in s["samples"]:
+    assert result.completed and result.stop_reason is None
+    assert result.metrics_against == "measured and ground truth"
+    target = result.target_force_n
+    for row in result.samples:
         assert row["available"]
         if row["t_s"] in STEADY:
             assert row["fte_n"] < 0.05 * target, row
@@ -117,7 +116,7 @@ def test_log_opens_with_rosbags_and_the_force_matches_the_summary(table2_runs):
             forces.append(msg.wrench.force.x)
             times.append(stamp)
     t = (np.array(times) - times[0]) / 1e9
-    row = next(r for r in result.summary["samples"] if r["t_s"] == 9.0)
+    row = next(r for r in result.samples if r["t_s"] == 9.0)
     k = np.searchsorted(t, row["frame_t_s"] - 1e-6)
     assert forces[k] == pytest.approx(row["force_n"], abs=1e-12)
 
@@ -128,7 +127,7 @@ def test_twenty_percent_wrong_theta_stays_stable_with_a_bounded_error(scale, tmp
     """θ̂ off by ±20 % (every parameter): the loop stays stable; the error is reported."""
     foam = catalogue.get("nano-foam")
     wrong = Theta.from_array(foam.theta.to_array() * scale)
-    s = run_press(
+    result = run_press(
         PressConfig(
             material="foam",
             theta_override=wrong,
@@ -136,13 +135,13 @@ def test_twenty_percent_wrong_theta_stays_stable_with_a_bounded_error(scale, tmp
             run_id="wrong",
             extra_metadata={"trial": 3, "condition": f"theta x{scale}"},
         )
-    ).summary
-    assert s["completed"]
-    assert s["trial"] == 3
+    )
+    assert result.completed
+    assert result.to_dict()["trial"] == 3
     assert open_run(tmp_path / "wrong" / "run.mcap").run["condition"] == f"theta x{scale}"
-    errors = [r["fte_n"] for r in s["samples"] if r["t_s"] in STEADY]
-    print(f"theta x{scale}: steady FTE {errors} N of {s['target_force_n']} N")
-    assert max(errors) < 0.10 * s["target_force_n"]
+    errors = [r["fte_n"] for r in result.samples if r["t_s"] in STEADY]
+    print(f"theta x{scale}: steady FTE {errors} N of {result.target_force_n} N")
+    assert max(errors) < 0.10 * result.target_force_n
 
 
 @pytest.mark.parametrize("gains", ["0.5,1.2", "0,0.5", "0.5,-0.1", "0.5,1"])
@@ -241,8 +240,8 @@ def test_replay_reproduces_a_simulated_runs_metrics_exactly(name, table2_runs, t
             seed=1,
         )
     )
-    assert replay.summary["material"] == name
-    for a, b in zip(source.summary["samples"], replay.summary["samples"], strict=True):
+    assert replay.material == name
+    for a, b in zip(source.samples, replay.samples, strict=True):
         for key in ("fte_n", "cde", "cde_dist_mm", "cde_area_mm2", "force_n"):
             assert a[key] == b[key], key
 
@@ -330,7 +329,7 @@ def test_press_uses_a_calibration_file_and_checks_its_material(tmp_path, catalog
     result = run_press(
         PressConfig(material="foam", calibration=path, duration_s=1.0, out=tmp_path, run_id="c")
     )
-    assert result.summary["theta_used"] == pytest.approx(theta.to_dict())
+    assert result.theta_used.to_dict() == pytest.approx(theta.to_dict())
     assert any("not trustworthy" in w for w in result.warnings)
     # one of the superseded face-traction reading (no h) is refused before anything moves
     old = calibration("traction.toml", None)
@@ -367,7 +366,7 @@ def test_the_field_observer_steps_at_the_stations_frame_rate(tmp_path, rate_hz):
     assert res.outcome.completed
     meta = open_run(res.run_dir / "run.mcap").run
     assert meta["frame_period_s"] == pytest.approx(1.0 / rate_hz)
-    rows = [r for r in res.summary["samples"] if r["available"]]
+    rows = [r for r in res.samples if r["available"]]
     assert rows
     for r in rows:
         assert r["fte_true_n"] < 0.05 * r["target_force_n"], r

@@ -45,7 +45,7 @@ import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zstandard
@@ -55,10 +55,14 @@ from mcap.reader import SeekingReader
 from catchctl.analysis.chunk_index import ChunkMessages, NotIndexed, indexed_messages
 from catchctl.analysis.metrics import hull_area
 from catchctl.analysis.run_metrics import RunArrays, TruthArrays, sample_metrics
+from catchctl.analysis.run_series import at_control_samples
 from catchctl.errors import CatchctlError, InputError, LogFormatError
 from catchctl.recording import schemas
 from catchctl.recording.reader import RunLog, open_run, point_cloud_array
 from catchctl.recording.station_record import RecordedStation
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "TRACE_HZ",
@@ -68,6 +72,7 @@ __all__ = [
     "SkippedLog",
     "default_workers",
     "find_logs",
+    "read_control_series",
     "read_run",
     "read_runs",
 ]
@@ -727,6 +732,56 @@ def read_run(
     record.fingertip = tip if isinstance(tip, dict) else None
     record.n_taxels = RecordedStation(log.station).taxel_count
     return record
+
+
+def read_control_series(path: str | os.PathLike[str]) -> pd.DataFrame:
+    """A press log's logged control samples as a table, one row each: the columns of
+    :data:`~catchctl.analysis.run_series.SERIES_COLUMNS`, as
+    :meth:`~catchctl.runtime.press.PressResult.to_pandas` gives them from memory.
+
+    The log stores the tracking errors, not the target and the reference depth: the
+    target is the logged measured force plus the force error, the reference depth the
+    commanded depth plus the depth error (equal to press's values to rounding).
+
+    Raises
+    ------
+    LogFormatError
+        Not a readable catchctl log.
+    InputError
+        A log without the controller's topics (not a press log).
+    """
+    import pandas as pd
+
+    log = open_run(path)
+    ctl = log.read_topic_arrays(
+        schemas.TOPIC_CONTROLLER,
+        ["t", "commanded_depth", "measured_force", "admittance_output", "boundary_value"],
+    )
+    err = log.read_topic_arrays(schemas.TOPIC_ERROR, ["t", "force_error", "depth_error"])
+    if not np.array_equal(ctl["t"], err["t"]):
+        raise LogFormatError(f"{log.path}: the controller and error topics do not pair up")
+    control = {
+        "t_s": ctl["t"],
+        "target_force_n": ctl["measured_force"] + err["force_error"],
+        "measured_force_n": ctl["measured_force"],
+        "reference_depth_mm": ctl["commanded_depth"] + err["depth_error"],
+        "command_depth_mm": ctl["commanded_depth"],
+        "admittance_mm": ctl["admittance_output"],
+        "boundary_mm": ctl["boundary_value"],
+    }
+    frames = log.read_topic_arrays(schemas.TOPIC_FRAME, ["t", "ee_depth"])
+    truth = None
+    if log.message_counts.get(schemas.TOPIC_TRUE_CONTACT, 0) == frames["t"].size > 0:
+        truth = log.read_topic_arrays(schemas.TOPIC_TRUE_CONTACT, ["resultant_force"])
+    columns = at_control_samples(
+        control,
+        frames["t"],
+        {
+            "ee_depth_mm": frames["ee_depth"],
+            "true_force_n": None if truth is None else truth["resultant_force"],
+        },
+    )
+    return pd.DataFrame(columns)
 
 
 def _not_a_press(log: RunLog) -> str | None:

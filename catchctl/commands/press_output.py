@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from catchctl.runtime.press import PressResult
 
 __all__ = ["echo_default_material", "echo_press", "summary_lines"]
 
@@ -43,20 +46,21 @@ def _sample_lines(samples: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def summary_lines(summary: dict[str, Any], run_dir: Any) -> list[str]:
+def summary_lines(result: PressResult) -> list[str]:
     """The summary as the terminal shows it."""
-    s = summary
+    r = result
+    gains = [r.gains.lambda1, r.gains.lambda2]
     return [
-        f"press {s['material']}: target {s['target_force_n']:g} N ({s['profile']}), "
-        f"gains {s['gains']}, θ̂ from {s['theta_source']}",
-        *_sample_lines(s["samples"]),
+        f"press {r.material}: target {r.target_force_n:g} N ({r.profile}), "
+        f"gains {gains}, θ̂ from {r.theta_source}",
+        *_sample_lines(r.samples),
         "FTE, CDE: measured by the fingertip (CDE with hull_area_mm2); "
-        f"FTE_true, CDE_true: against the plant; metrics: {s['metrics_against']}",
-        f"log, report and summary: {run_dir}",
+        f"FTE_true, CDE_true: against the plant; metrics: {r.metrics_against}",
+        f"log, report and summary: {r.run_dir}",
     ]
 
 
-def echo_press(result: Any, as_json: bool, echo: Callable[..., None] = typer.echo) -> int:
+def echo_press(result: PressResult, as_json: bool, echo: Callable[..., None] = typer.echo) -> int:
     """Print a press's warnings, summary and stop; return the command's exit code.
 
     Parameters
@@ -77,9 +81,9 @@ def echo_press(result: Any, as_json: bool, echo: Callable[..., None] = typer.ech
     for w in result.warnings:
         echo(f"catchctl: warning: {w}", err=True)
     if as_json:
-        echo(json.dumps(result.summary, indent=2, default=float))
+        echo(json.dumps(result.to_dict(), indent=2, default=float))
     else:
-        for line in summary_lines(result.summary, result.run_dir):
+        for line in summary_lines(result):
             echo(line)
     outcome = result.outcome
     if outcome.stop_reason:

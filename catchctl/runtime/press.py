@@ -18,7 +18,7 @@ import numpy as np
 import catchctl
 from catchctl.analysis.metrics import hull_area
 from catchctl.analysis.run_metrics import TruthArrays
-from catchctl.control.gains import parse_gains
+from catchctl.control.gains import AdmittanceGains, parse_gains
 from catchctl.control.press_controller import (
     ControlOutput,
     PressController,
@@ -61,6 +61,8 @@ from catchctl.sensing.sensor_model import SensorModel
 from catchctl.units import UNITS
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from catchctl.analysis.press_report import PressTrace
 
 __all__ = [
@@ -79,14 +81,123 @@ CONTROL_LOG_EVERY = 10
 """Controller topics are logged at 100 Hz (every 10th 1 kHz step)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class PressResult:
-    """Where a press went and how it did."""
+    """Where a press went and how it did: ``summary.json`` as typed attributes.
+
+    Attributes
+    ----------
+    run_dir : Path
+        ``<out>/<run-id>/``: ``run.mcap``, ``report.png``, ``summary.json``.
+    outcome : RunOutcome
+        How the run ended (``completed``, ``stop_reason``, ``duration_s`` are its).
+    run_id, material, device, profile : str
+        As run.
+    target_force_n : float
+        The nominal target force, N.
+    theta_used : Theta
+        θ̂ the controller used, and ``theta_source`` where it came from.
+    gains : AdmittanceGains
+        (λ1, λ2).
+    seed : int
+        The run's seed.
+    samples : list of dict
+        FTE and CDE at the sample times: the rows of
+        :func:`~catchctl.analysis.run_metrics.sample_metrics`, which ``analyze``
+        recomputes from the log.
+    metrics_against : str
+        Whether the samples hold metrics against the plant's truth too.
+    fingertip : str or None
+        The simulated fingertip's preset (None on a rig or a replay).
+    warnings : list of str
+        What the command warns about (before the summary).
+    extra_metadata : dict
+        Keys a batch adds to the run (``PressConfig.extra_metadata``), last in the summary.
+    units, catchctl_version
+        The unit system and the version that ran the press.
+    """
 
     run_dir: Path
-    summary: dict[str, Any]
     outcome: RunOutcome
+    run_id: str
+    material: str
+    device: str
+    target_force_n: float
+    profile: str
+    theta_used: Theta
+    theta_source: str
+    gains: AdmittanceGains
+    seed: int
+    samples: list[dict[str, Any]]
+    metrics_against: str
+    fingertip: str | None
     warnings: list[str] = field(default_factory=list)
+    extra_metadata: dict[str, Any] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=lambda: dict(UNITS))
+    catchctl_version: str = catchctl.__version__
+    series: dict[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
+    """The columns of :meth:`to_pandas` (:data:`~catchctl.analysis.run_series.SERIES_COLUMNS`)."""
+
+    @property
+    def completed(self) -> bool:
+        """The full duration ran."""
+        return self.outcome.completed
+
+    @property
+    def stop_reason(self) -> str | None:
+        """Why the press stopped early, else None."""
+        return self.outcome.stop_reason
+
+    @property
+    def duration_s(self) -> float:
+        """Station time reached, s."""
+        return self.outcome.duration_s
+
+    def to_dict(self) -> dict[str, Any]:
+        """``summary.json`` (and ``catchctl press --json``), key for key."""
+        return {
+            "run_id": self.run_id,
+            "material": self.material,
+            "device": self.device,
+            "target_force_n": self.target_force_n,
+            "profile": self.profile,
+            "completed": self.completed,
+            "stop_reason": self.stop_reason,
+            "duration_s": self.duration_s,
+            "theta_used": self.theta_used.to_dict(),
+            "theta_source": self.theta_source,
+            "gains": [self.gains.lambda1, self.gains.lambda2],
+            "seed": self.seed,
+            "samples": self.samples,
+            "metrics_against": self.metrics_against,
+            "fingertip": self.fingertip,
+            "units": self.units,
+            "catchctl_version": self.catchctl_version,
+            "warnings": self.warnings,
+            **self.extra_metadata,
+        }
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """:meth:`to_dict`, for callers that still read the summary by key
+        (``catchctl.batch.tasks``)."""
+        return self.to_dict()
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The press's time series, one row per logged control sample (100 Hz).
+
+        Columns :data:`~catchctl.analysis.run_series.SERIES_COLUMNS`: ``t_s``, the
+        controller's target, the force it used, its reference and commanded depth, the
+        admittance output and boundary value, and from the latest sensor frame the
+        end-effector depth and (simulation) the plant's true resultant, NaN otherwise.
+        :func:`catchctl.analysis.logs.read_control_series` reads the same table back
+        from ``run.mcap``.
+        """
+        import pandas as pd
+
+        from catchctl.analysis.run_series import SERIES_COLUMNS
+
+        return pd.DataFrame({name: self.series[name] for name in SERIES_COLUMNS})
 
 
 def new_run_id(material: str, seed: int) -> str:
@@ -211,6 +322,28 @@ class _Trace:
             crosstalk=self.crosstalk,
         )
         return sample_metrics(run, times, self.truth())
+
+    def series(self) -> dict[str, np.ndarray]:
+        """The columns of :meth:`PressResult.to_pandas`: every logged control sample with
+        the latest frame's end-effector depth and true resultant."""
+        from catchctl.analysis.run_series import at_control_samples
+
+        c = self.controls
+        control = {
+            "t_s": np.array([x.t for x in c], dtype=float),
+            "target_force_n": np.array([x.target_force_n for x in c], dtype=float),
+            "measured_force_n": np.array([x.measured_force_n for x in c], dtype=float),
+            "reference_depth_mm": np.array([x.reference_depth_mm for x in c], dtype=float),
+            "command_depth_mm": np.array([x.command_depth_mm for x in c], dtype=float),
+            "admittance_mm": np.array([x.admittance_mm for x in c], dtype=float),
+            "boundary_mm": np.array([x.boundary_mm for x in c], dtype=float),
+        }
+        truth = self.truth()
+        frames = {
+            "ee_depth_mm": np.array([x.ee_depth for x in self.frames], dtype=float),
+            "true_force_n": None if truth is None else truth.force_n,
+        }
+        return at_control_samples(control, np.array([x.t for x in self.frames]), frames)
 
     def _drawn_area(
         self, tri: TaxelTriangulation, force: np.ndarray, areas: np.ndarray, crosstalk: float
@@ -549,38 +682,36 @@ def _make_run_dir(run_dir: Path) -> None:
         raise OutputError(f"cannot create the run folder {run_dir}: {exc.strerror}") from None
 
 
-def _summary(
+def _result(
     cfg: PressConfig,
     p: _Press,
     run_id: str,
     outcome: RunOutcome,
+    trace: _Trace,
     samples: list[dict[str, Any]],
-    measured_only: bool,
-) -> dict[str, Any]:
-    """``summary.json``."""
-    return {
-        "run_id": run_id,
-        "material": p.material.name,
-        "device": cfg.device,
-        "target_force_n": p.target,
-        "profile": cfg.profile,
-        "completed": outcome.completed,
-        "stop_reason": outcome.stop_reason,
-        "duration_s": outcome.duration_s,
-        "theta_used": p.theta.to_dict(),
-        "theta_source": p.theta_source,
-        "gains": [p.gains.lambda1, p.gains.lambda2],
-        "seed": cfg.seed,
-        "samples": samples,
-        "metrics_against": "measured only (no ground truth off the simulator)"
-        if measured_only
+) -> PressResult:
+    """The press's result; its :meth:`~PressResult.to_dict` is ``summary.json``."""
+    return PressResult(
+        run_dir=Path(cfg.out) / run_id,
+        outcome=outcome,
+        run_id=run_id,
+        material=p.material.name,
+        device=cfg.device,
+        target_force_n=p.target,
+        profile=cfg.profile,
+        theta_used=p.theta,
+        theta_source=p.theta_source,
+        gains=p.gains,
+        seed=cfg.seed,
+        samples=samples,
+        metrics_against="measured only (no ground truth off the simulator)"
+        if trace.truth() is None
         else "measured and ground truth",
-        "fingertip": p.tip.name if cfg.device == "sim" else None,
-        "units": UNITS,
-        "catchctl_version": catchctl.__version__,
-        "warnings": p.warnings,
-        **cfg.extra_metadata,
-    }
+        fingertip=p.tip.name if cfg.device == "sim" else None,
+        warnings=p.warnings,
+        extra_metadata=dict(cfg.extra_metadata),
+        series=trace.series(),
+    )
 
 
 def run_press(cfg: PressConfig) -> PressResult:
@@ -630,8 +761,8 @@ def run_press(cfg: PressConfig) -> PressResult:
             recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
             close_log(recorder, outcome)
             atomic_write_bytes(run_dir / "report.png", png)
-            summary = _summary(cfg, p, run_id, outcome, samples, trace.truth() is None)
+            result = _result(cfg, p, run_id, outcome, trace, samples)
             atomic_write_text(
-                run_dir / "summary.json", json.dumps(summary, indent=2, default=float)
+                run_dir / "summary.json", json.dumps(result.to_dict(), indent=2, default=float)
             )
-    return PressResult(run_dir, summary, outcome, p.warnings)
+    return result
