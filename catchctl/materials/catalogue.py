@@ -119,45 +119,11 @@ def material_from_mapping(
     from mechanics, and the contact layer, depend on it.
     """
     where = f"{source} [{name}]"
-    unknown = sorted(set(raw) - _MATERIAL_KEYS)
-    if unknown:
-        raise MaterialError(
-            f"{where}: unknown key '{unknown[0]}' (allowed: {', '.join(sorted(_MATERIAL_KEYS))})"
-        )
-    for needed in ("sample", "limits"):
-        if needed not in raw:
-            raise MaterialError(f"{where}: missing table '{needed}'")
+    _check_material_keys(where, raw)
     try:
         sample = _sample(where, raw["sample"])
-        limits_raw = _table(where, "limits", raw["limits"], _LIMIT_KEYS)
-        limits = Limits(
-            max_force_n=limits_raw.get("max_force_n", float("nan")),
-            max_depth_mm=limits_raw.get("max_depth_mm", float("nan")),
-            target_force_n=limits_raw.get(
-                "target_force_n", 0.5 * limits_raw.get("max_force_n", float("nan"))
-            ),
-        )
-        mechanics = None
-        if ("theta" in raw) == ("mechanics" in raw):
-            raise MaterialError(f"{where}: give exactly one of 'theta' or 'mechanics'")
-        if "theta" in raw:
-            t = _table(where, "theta", raw["theta"], _THETA_KEYS)
-            missing = sorted(_THETA_KEYS - set(t))
-            if missing:
-                raise MaterialError(f"{where}: theta needs '{missing[0]}'")
-            theta = Theta.from_dict(t)
-            layer = None
-            if reading == "contact-layer":
-                given = raw.get("contact_layer_mm")
-                layer = default_contact_layer(theta) if given is None else given
-                layer = _finite_key(where, "contact_layer_mm", layer)
-        else:
-            if "contact_layer_mm" in raw:
-                raise MaterialError(
-                    f"{where}: 'contact_layer_mm' goes with 'theta'; mechanics derive it"
-                )
-            mechanics = _mechanics(where, raw["mechanics"], sample.thickness_mm)
-            theta, layer = theta_from_mechanics(mechanics, limits.target_force_n, reading)
+        limits = _limits(where, raw["limits"])
+        theta, layer, mechanics = _theta(where, raw, sample, limits, reading)
     except MaterialError as exc:
         msg = str(exc)
         raise MaterialError(msg if msg.startswith(where) else f"{where}: {msg}") from None
@@ -180,6 +146,55 @@ def material_from_mapping(
         )
     except MaterialError as exc:
         raise MaterialError(f"{where}: {exc}") from None
+
+
+def _check_material_keys(where: str, raw: Mapping[str, Any]) -> None:
+    """No key a material table does not know; the tables it must have are there."""
+    unknown = sorted(set(raw) - _MATERIAL_KEYS)
+    if unknown:
+        raise MaterialError(
+            f"{where}: unknown key '{unknown[0]}' (allowed: {', '.join(sorted(_MATERIAL_KEYS))})"
+        )
+    for needed in ("sample", "limits"):
+        if needed not in raw:
+            raise MaterialError(f"{where}: missing table '{needed}'")
+
+
+def _limits(where: str, raw: Mapping[str, Any]) -> Limits:
+    """The ``limits`` table; the target force defaults to half the maximum force."""
+    lim = _table(where, "limits", raw, _LIMIT_KEYS)
+    return Limits(
+        max_force_n=lim.get("max_force_n", float("nan")),
+        max_depth_mm=lim.get("max_depth_mm", float("nan")),
+        target_force_n=lim.get("target_force_n", 0.5 * lim.get("max_force_n", float("nan"))),
+    )
+
+
+def _theta(
+    where: str, raw: Mapping[str, Any], sample: Sample, limits: Limits, reading: str
+) -> tuple[Theta, float | None, Mechanics | None]:
+    """θ, the contact layer (mm; None under the traction reading) and the mechanics they
+    came from (None when the file gives θ): from exactly one of ``theta`` and
+    ``mechanics``."""
+    if ("theta" in raw) == ("mechanics" in raw):
+        raise MaterialError(f"{where}: give exactly one of 'theta' or 'mechanics'")
+    if "theta" in raw:
+        t = _table(where, "theta", raw["theta"], _THETA_KEYS)
+        missing = sorted(_THETA_KEYS - set(t))
+        if missing:
+            raise MaterialError(f"{where}: theta needs '{missing[0]}'")
+        theta = Theta.from_dict(t)
+        layer = None
+        if reading == "contact-layer":
+            given = raw.get("contact_layer_mm")
+            layer = default_contact_layer(theta) if given is None else given
+            layer = _finite_key(where, "contact_layer_mm", layer)
+        return theta, layer, None
+    if "contact_layer_mm" in raw:
+        raise MaterialError(f"{where}: 'contact_layer_mm' goes with 'theta'; mechanics derive it")
+    mechanics = _mechanics(where, raw["mechanics"], sample.thickness_mm)
+    theta, layer = theta_from_mechanics(mechanics, limits.target_force_n, reading)
+    return theta, layer, mechanics
 
 
 def _finite_key(where: str, key: str, value: Any) -> float:

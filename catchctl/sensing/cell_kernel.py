@@ -24,6 +24,7 @@ __all__ = ["edge_loads"]
 
 # cache=True: compiled once per install (beside this file or in numba's user cache),
 # not on every process start; nogil: it holds no Python objects.
+# One function (80 lines): a numba kernel, its per-edge loop fused in one pass, no temporaries.
 @nb.njit(cache=True, nogil=True)
 def edge_loads(
     start: np.ndarray,

@@ -585,47 +585,106 @@ def fit_contact_patch(
     of a press), hence the rule on ``start``. Above it the minimum is unique in every
     case measured, and either start reaches it.
     """
+    f = _checked_forces(tri, force_n, taxel_area_mm2)
+    act = f > threshold_n
+    if not act.any():
+        return _NO_CONTACT
+    use = tri.rings(act, 1)
+    x, lam = _start(tri, f, threshold_n, act, use, start)
+    x, beta, cost, region, fitted = _fit_growing(tri, f, x, lam, use)
+    return _patch(region, x, beta, cost, fitted, int(act.sum()))
+
+
+def _checked_forces(
+    tri: TaxelTriangulation, force_n: np.ndarray, taxel_area_mm2: np.ndarray | None
+) -> np.ndarray:
+    """``force_n`` as floats, its shape (and ``taxel_area_mm2``, if given) checked."""
     f = np.asarray(force_n, dtype=float)
     n = tri.count
     if f.shape != (n,):
         raise InputError(f"taxel forces must have shape ({n},), got {f.shape}")
-    cells = tri.cells
     if taxel_area_mm2 is not None:
         area = np.asarray(taxel_area_mm2, dtype=float)
-        if area.shape != (n,) or not np.allclose(area, cells.areas_mm2, rtol=1e-6, atol=1e-9):
+        if area.shape != (n,) or not np.allclose(area, tri.cells.areas_mm2, rtol=1e-6, atol=1e-9):
             raise InputError("taxel areas do not match the tributary cells of the positions")
-    act = f > threshold_n
-    if not act.any():
-        return _NO_CONTACT
+    return f
+
+
+def _moment_start(tri: TaxelTriangulation, f: np.ndarray, threshold_n: float) -> np.ndarray:
+    """The moment start of :func:`fit_contact_patch` (Notes): a circle with ``m = 1/2``
+    at the centroid of the forces above the threshold, its radius from their spread."""
     pos = tri.positions_mm
     w = np.clip(f - threshold_n, 0.0, None)
     c0 = (w @ pos) / w.sum()
     m0 = 0.5
-    spread = (w @ (((pos - c0) ** 2).sum(1) + cells.polar_mm2)) / w.sum()
+    spread = (w @ (((pos - c0) ** 2).sum(1) + tri.cells.polar_mm2)) / w.sum()
     s0 = -0.5 * np.log((m0 + 2.0) * spread)
-    x = np.array([c0[0], c0[1], s0, s0, 0.0, m0])
-    use = tri.rings(act, 1)
-    lam = 1e-3
-    if start is not None and start.taxels > 0 and start.activated >= WELL_POSED_TAXELS:
-        if act.sum() >= WELL_POSED_TAXELS:
-            l00, l10, l11 = start.shape
-            warm = np.array([*start.centre_mm, np.log(l00), np.log(l11), l10, start.exponent])
-            _, r = _residuals(_Region.of(cells, np.flatnonzero(use)), f[use], np.vstack([x, warm]))
-            if float(r[1] @ r[1]) < float(r[0] @ r[0]):
-                x, lam = warm, 1e-6  # close: start as Gauss–Newton
+    return np.array([c0[0], c0[1], s0, s0, 0.0, m0])
+
+
+def _start(
+    tri: TaxelTriangulation,
+    f: np.ndarray,
+    threshold_n: float,
+    act: np.ndarray,
+    use: np.ndarray,
+    start: ContactPatch | None,
+) -> tuple[np.ndarray, float]:
+    """The fit's first ``x`` and damping: the moment start, or ``start`` when both frames
+    are well posed and it explains the forces on ``use`` better (:func:`fit_contact_patch`,
+    Notes)."""
+    x = _moment_start(tri, f, threshold_n)
+    if start is None or start.taxels == 0 or start.activated < WELL_POSED_TAXELS:
+        return x, 1e-3
+    if act.sum() < WELL_POSED_TAXELS:
+        return x, 1e-3
+    l00, l10, l11 = start.shape
+    warm = np.array([*start.centre_mm, np.log(l00), np.log(l11), l10, start.exponent])
+    region = _Region.of(tri.cells, np.flatnonzero(use))
+    _, r = _residuals(region, f[use], np.vstack([x, warm]))
+    if float(r[1] @ r[1]) < float(r[0] @ r[0]):
+        return warm, 1e-6  # close: start as Gauss–Newton
+    return x, 1e-3
+
+
+def _fit_growing(
+    tri: TaxelTriangulation, f: np.ndarray, x: np.ndarray, lam: float, use: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, _Region, int]:
+    """:func:`_fit` on the working set ``use``, widened (at most 8 times) while the
+    fitted ellipse reaches a cell outside it; returns ``(x, β, cost, region, taxels
+    fitted)``."""
+    pos, cells = tri.positions_mm, tri.cells
     for _ in range(8):
         taxels = np.flatnonzero(use)
         region = _Region.of(cells, taxels)
         x, beta, cost = _fit(region, f[taxels], x, lam=lam)
-        shape = _shape(x[None])
-        # semi-axes: 1 / singular values of L
-        sv, vec = np.linalg.eigh(shape[0].T @ shape[0])
-        axes = 1.0 / np.sqrt(sv)  # major first (smaller eigenvalue first)
+        _, axes, _ = _ellipse(x)
         near = np.hypot(*(pos - x[:2]).T) - cells.reach_mm < axes[0]
         if not (near & ~use).any():
             break
         use = use | near
-    # the working set holds every cell the ellipse reaches: its area on the pad
+    return x, beta, cost, region, int(taxels.size)
+
+
+def _ellipse(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``L`` (1, 2, 2) of parameters ``x``, the ellipse's semi-axes (major first: 1 /
+    the singular values of ``L``) and their directions (columns)."""
+    shape = _shape(x[None])
+    sv, vec = np.linalg.eigh(shape[0].T @ shape[0])
+    return shape, 1.0 / np.sqrt(sv), vec  # the smaller eigenvalue, the major axis, first
+
+
+def _patch(
+    region: _Region,
+    x: np.ndarray,
+    beta: np.ndarray,
+    cost: float,
+    fitted: int,
+    activated: int,
+) -> ContactPatch:
+    """The :class:`ContactPatch` of a fit over ``fitted`` taxels: the ellipse's axes,
+    direction and area on the pad (``region`` holds every cell the ellipse reaches)."""
+    shape, axes, vec = _ellipse(x)
     on_pad = region.loads(x[None, :2], shape, np.array([0.0]))[0]
     major = vec[:, 0]
     angle = float(np.arctan2(major[1], major[0]))
@@ -640,9 +699,9 @@ def fit_contact_patch(
         tilt,
         (float(shape[0, 0, 0]), float(shape[0, 1, 0]), float(shape[0, 1, 1])),
         float(on_pad.sum()),
-        float(np.sqrt(cost / taxels.size)),
-        int(taxels.size),
-        int(act.sum()),
+        float(np.sqrt(cost / fitted)),
+        fitted,
+        activated,
     )
 
 

@@ -366,6 +366,22 @@ class SensorModel:
         phi = self._face("face compression", face_phi)
         return self.displacement_weights(centre_yz) @ phi.ravel()
 
+    def _reported(
+        self, force: np.ndarray, disp: np.ndarray, rng: np.random.Generator | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Exact taxel forces and displacements as the fingertip reports them: noise, then
+        the force rounded to the quantum and clipped at 0 (module docstring)."""
+        if self.noise_n > 0 or self.displacement_noise_mm > 0:
+            if rng is None:
+                raise InputError("a noisy sensor model needs a numpy random Generator (rng)")
+            if self.noise_n > 0:
+                force = force + rng.normal(0.0, self.noise_n, force.shape)
+            if self.displacement_noise_mm > 0:
+                disp = disp + rng.normal(0.0, self.displacement_noise_mm, disp.shape)
+        if self.quantum_n > 0:
+            force = np.rint(force / self.quantum_n) * self.quantum_n
+        return np.maximum(force, 0.0) + 0.0, disp  # + 0.0 turns -0.0 into 0.0
+
     def sample(
         self,
         t: float,
@@ -403,18 +419,11 @@ class SensorModel:
         -------
         SensorFrame
         """
-        force = self.taxel_forces(face_traction, centre_yz)
-        disp = self.taxel_displacements(face_phi, centre_yz)
-        if self.noise_n > 0 or self.displacement_noise_mm > 0:
-            if rng is None:
-                raise InputError("a noisy sensor model needs a numpy random Generator (rng)")
-            if self.noise_n > 0:
-                force = force + rng.normal(0.0, self.noise_n, force.shape)
-            if self.displacement_noise_mm > 0:
-                disp = disp + rng.normal(0.0, self.displacement_noise_mm, disp.shape)
-        if self.quantum_n > 0:
-            force = np.rint(force / self.quantum_n) * self.quantum_n
-        force = np.maximum(force, 0.0) + 0.0  # + 0.0 turns -0.0 into 0.0
+        force, disp = self._reported(
+            self.taxel_forces(face_traction, centre_yz),
+            self.taxel_displacements(face_phi, centre_yz),
+            rng,
+        )
         field_force = None
         if self.field_channel:
             field_force = np.array(face_traction, dtype=float)
