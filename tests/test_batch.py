@@ -36,6 +36,7 @@ from catchctl.batch.schema import SCHEMA
 from catchctl.batch.state import MARKER, STATE_FILE
 from catchctl.commands.batch import batch_cmd
 from catchctl.control.gains import parse_gains
+from catchctl.core.progress import RunsProgress
 from catchctl.errors import InputError
 from catchctl.recording.reader import open_run
 from catchctl.runtime.calibration_file import read_calibration
@@ -364,6 +365,41 @@ def test_the_protocol_readme_documents_every_key():
 
 
 # --------------------------------------------------------------------------- running
+
+
+def test_batch_progress_is_one_counted_timestamped_line_per_start_and_end():
+    lines: list[str] = []
+    bar = RunsProgress("batch", 2, live=False, echo=lines.append)
+    bar.start("press-a", "(seed 7, ~3 s)", 3.0)
+    bar.tick()
+    bar.end("press-a", "done", "2.9 s")
+    bar.note("a note")
+    bar.end("press-b", "failed", "0.1 s: why")
+    bar.close()
+    stamp = r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ "
+    expected = [
+        r"\[  0/2\] start  press-a \(seed 7, ~3 s\)",
+        r"\[  1/2\] done   press-a 2\.9 s",
+        r"a note",
+        r"\[  2/2\] failed press-b 0\.1 s: why",
+    ]
+    assert len(lines) == len(expected), lines
+    for line, pattern in zip(lines, expected, strict=True):
+        assert re.fullmatch(stamp + pattern, line), line
+
+
+def test_batch_progress_on_a_terminal_prints_its_lines_above_the_bars(capsys):
+    lines: list[str] = []
+    bar = RunsProgress("batch", 1, live=True, echo=lines.append)
+    bar.start("press-a", "(seed 7, ~3 s)", 3.0)
+    bar.tick()
+    bar.end("press-a", "done", "2.9 s")
+    bar.close()
+    bar.close()  # safe twice
+    err = capsys.readouterr().err
+    assert not lines  # the live display prints, the line sink gets nothing
+    assert "[  0/1] start  press-a (seed 7, ~3 s)" in err
+    assert "[  1/1] done   press-a 2.9 s" in err
 
 
 @pytest.fixture(scope="module")

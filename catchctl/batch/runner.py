@@ -50,7 +50,7 @@ from catchctl.batch.state import (
 )
 from catchctl.batch.tasks import execute_run, with_config, worker_init
 from catchctl.batch.warm import start_warm_forkserver
-from catchctl.core.progress import stamp
+from catchctl.core.progress import RunsProgress
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
 from catchctl.runtime.outputs import check_output_dir
@@ -324,66 +324,8 @@ class _Dask:
 # --------------------------------------------------------------------------- progress
 
 
-class _Progress:
-    """Overall and per-run progress on stderr: a live display on a terminal, else lines."""
-
-    def __init__(self, total: int, live: bool, echo: Callable[[str], None]) -> None:
-        self.total, self.finished = total, 0
-        # plain lines (a log file, CI) carry the time they were written
-        self.echo = lambda line: echo(f"{stamp()} {line}")
-        self._bar = None
-        self._tasks: dict[str, tuple[Any, float, float]] = {}
-        if live:
-            from rich.console import Console
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self._bar = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                TimeElapsedColumn(),
-                console=Console(stderr=True),
-                transient=True,
-            )
-            self._overall = self._bar.add_task(f"batch: 0/{total} runs", total=max(total, 1))
-            self._bar.start()
-            self.echo = lambda line: self._bar.console.print(line, markup=False, highlight=False)
-
-    def start(self, spec: RunSpec) -> None:
-        self.echo(
-            f"[{self.finished:>3}/{self.total}] start  {spec.run_id} "
-            f"(seed {spec.seed}, ~{spec.expected_wall_s:.0f} s)"
-        )
-        if self._bar is not None:
-            task = self._bar.add_task(f"  {spec.run_id}", total=max(spec.expected_wall_s, 0.1))
-            self._tasks[spec.run_id] = (task, time.monotonic(), spec.expected_wall_s)
-
-    def end(self, run_id: str, status: str, detail: str) -> None:
-        self.finished += 1
-        self.echo(f"[{self.finished:>3}/{self.total}] {status:<6} {run_id} {detail}")
-        if self._bar is not None:
-            task = self._tasks.pop(run_id, None)
-            if task is not None:
-                self._bar.remove_task(task[0])
-            self._bar.update(
-                self._overall,
-                completed=self.finished,
-                description=f"batch: {self.finished}/{self.total} runs",
-            )
-
-    def note(self, line: str) -> None:
-        self.echo(line)
-
-    def tick(self) -> None:
-        if self._bar is None:
-            return
-        now = time.monotonic()
-        for task, t0, expected in self._tasks.values():
-            # runs report nothing while they run: show time against the estimate
-            self._bar.update(task, completed=min(now - t0, 0.99 * max(expected, 0.1)))
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
+def _start_detail(spec: RunSpec) -> str:
+    return f"(seed {spec.seed}, ~{spec.expected_wall_s:.0f} s)"
 
 
 def _detail(result: dict[str, Any]) -> str:
@@ -539,19 +481,15 @@ def _state(plan: Plan, resume: bool) -> tuple[dict[str, str], BatchState]:
     return status, state
 
 
-def _to_stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
 def _progress(
     plan: Plan,
     todo: list[RunSpec],
     progress: bool | None,
     echo: Callable[[str], None] | None,
-) -> _Progress:
+) -> RunsProgress:
     """The progress display (live on a terminal), told what is complete already."""
     live = sys.stderr.isatty() if progress is None else progress
-    bar = _Progress(len(todo), live and bool(todo), echo or _to_stderr)
+    bar = RunsProgress("batch", len(todo), live=live and bool(todo), echo=echo)
     skipped = len(plan.runs) - len(todo)
     if skipped:
         bar.note(f"{skipped} run(s) complete already: skipped")
@@ -619,7 +557,7 @@ class _Loop:
         todo: list[RunSpec],
         status: dict[str, str],
         state: BatchState,
-        bar: _Progress,
+        bar: RunsProgress,
         result: BatchOutcome,
         local_jobs: int | None,
     ) -> None:
@@ -680,7 +618,7 @@ class _Loop:
                 self.state.run(r.run_id)["moved_aside"].append(aside.name)
             rec = self.state.run(r.run_id)
             self.state.set(r.run_id, status="running", attempts=rec["attempts"] + 1)
-            self.bar.start(r)
+            self.bar.start(r.run_id, _start_detail(r), r.expected_wall_s)
             spec = _spec_for(self.plan, r, self.status, self.local_jobs)
             self.inflight[self.backend.submit(spec)] = r
 
@@ -742,7 +680,7 @@ def _loop(
     todo: list[RunSpec],
     status: dict[str, str],
     state: BatchState,
-    bar: _Progress,
+    bar: RunsProgress,
     result: BatchOutcome,
     signals: _Signals,
     local_jobs: int | None,

@@ -5,7 +5,9 @@ lines, at most one every few seconds of wall time, so the run is seen to advance
 a live display's control codes. The run engine advances it from station time
 (``catchctl.runtime.engine.run_plan``); a command that runs several plans in turn
 (calibrate's excitations) starts a segment for each, and the bar counts them all;
-analyze counts the logs it has read (:meth:`Progress.advance`).
+analyze counts the logs it has read (:meth:`Progress.advance`). A batch, whose runs go
+on in parallel in other processes, shows an overall bar and one per running run
+(:class:`RunsProgress`).
 """
 
 from __future__ import annotations
@@ -16,12 +18,29 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["Progress", "ProgressLines", "stamp"]
+__all__ = ["Progress", "ProgressLines", "RunsProgress", "stamp"]
 
 
 def stamp() -> str:
     """The UTC time of a progress line, ``2026-12-16T15:04:05Z``."""
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _rich_bar(*columns: Any, auto_refresh: bool = True) -> Any:
+    """A transient rich progress display on stderr, started (rich imported only here: a
+    process whose stderr is not a terminal never loads it)."""
+    from rich.console import Console
+    from rich.progress import Progress as RichProgress
+
+    bar = RichProgress(
+        *columns, console=Console(stderr=True), transient=True, auto_refresh=auto_refresh
+    )
+    bar.start()
+    return bar
 
 
 class ProgressLines:
@@ -40,7 +59,7 @@ class ProgressLines:
         echo: Callable[[str], None] | None = None,
     ) -> None:
         self.label, self.total, self.unit, self.every_s = label, total, unit, every_s
-        self._echo = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+        self._echo = echo or _to_stderr
         self._t0 = time.monotonic()
         self._last = -math.inf
 
@@ -93,14 +112,8 @@ class Progress:
         self._bar: Any = None
         self._lines: ProgressLines | None = None
         if sys.stderr.isatty() if live is None else live:
-            from rich.console import Console
-            from rich.progress import Progress as RichProgress
-
-            self._bar = RichProgress(
-                console=Console(stderr=True), transient=True, auto_refresh=auto_refresh
-            )
+            self._bar = _rich_bar(auto_refresh=auto_refresh)
             self._task = self._bar.add_task(label, total=total)
-            self._bar.start()
         else:
             self._lines = ProgressLines(label, total, unit, echo=echo)
             self._lines.update(0.0, force=True)
@@ -152,3 +165,89 @@ class Progress:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class RunsProgress:
+    """Progress of ``total`` runs that go on elsewhere (a batch's worker processes).
+
+    On a live display an overall bar (``batch: 3/37 runs``) and one bar per running run,
+    which advances with the wall time against the run's expected wall time (the runs
+    report nothing while they run); its lines are printed above the bars. Otherwise each
+    line goes to ``echo`` after a timestamp (:func:`stamp`). A run's start and its end
+    are one line each, counted: ``[  2/37] start  RUN DETAIL``, ``[  3/37] done   RUN
+    DETAIL``.
+
+    Parameters
+    ----------
+    label : str
+        What runs (``batch``), for the overall bar.
+    total : int
+        The runs to do.
+    live : bool
+        The live display (a terminal), else lines.
+    echo : callable, optional
+        Where lines go (default: stderr).
+    """
+
+    def __init__(
+        self,
+        label: str,
+        total: int,
+        *,
+        live: bool,
+        echo: Callable[[str], None] | None = None,
+    ) -> None:
+        self.label, self.total, self.finished = label, total, 0
+        out = echo or _to_stderr
+        # plain lines (a log file, CI) carry the time they were written
+        self._echo = lambda line: out(f"{stamp()} {line}")
+        self._bar: Any = None
+        self._runs: dict[str, tuple[Any, float, float]] = {}
+        if live:
+            from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+            self._bar = _rich_bar(
+                TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn()
+            )
+            self._overall = self._bar.add_task(self._counted(), total=max(total, 1))
+            console = self._bar.console
+            self._echo = lambda line: console.print(line, markup=False, highlight=False)
+
+    def _counted(self) -> str:
+        return f"{self.label}: {self.finished}/{self.total} runs"
+
+    def start(self, name: str, detail: str, expected_s: float) -> None:
+        """Run ``name`` has started; it is expected to take ``expected_s`` of wall time."""
+        self._echo(f"[{self.finished:>3}/{self.total}] start  {name} {detail}")
+        if self._bar is not None:
+            task = self._bar.add_task(f"  {name}", total=max(expected_s, 0.1))
+            self._runs[name] = (task, time.monotonic(), expected_s)
+
+    def end(self, name: str, status: str, detail: str) -> None:
+        """Run ``name`` has ended with ``status`` (``done``, ``failed``, ...)."""
+        self.finished += 1
+        self._echo(f"[{self.finished:>3}/{self.total}] {status:<6} {name} {detail}")
+        if self._bar is not None:
+            run = self._runs.pop(name, None)
+            if run is not None:
+                self._bar.remove_task(run[0])
+            self._bar.update(self._overall, completed=self.finished, description=self._counted())
+
+    def note(self, line: str) -> None:
+        """A line of its own (timestamped when not live)."""
+        self._echo(line)
+
+    def tick(self) -> None:
+        """Advance the running runs' bars to the wall time they have taken so far."""
+        if self._bar is None:
+            return
+        now = time.monotonic()
+        for task, t0, expected in self._runs.values():
+            # stop short of full: a run outlasting its estimate is not done
+            self._bar.update(task, completed=min(now - t0, 0.99 * max(expected, 0.1)))
+
+    def close(self) -> None:
+        """Take the display off the terminal (safe twice)."""
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
