@@ -8,14 +8,15 @@ are timed here in one process, interleaved, on the default nano-foam grid (BDF2,
   restarts at the ramp's corners);
 * ``force``: a 4 mm pressure patch holding 5 N.
 
-``--baseline-src DIR`` times a second copy of catchctl (e.g. a ``git worktree`` of the
-commit before the change) as a third column, so "today's step" is the old code itself::
+``--baseline REV`` (a git revision, extracted into a temporary folder) or
+``--baseline-src DIR`` (a folder holding a catchctl copy, e.g. a ``git worktree``) times
+that code's traction step as a third column, so "today's step" is the old code itself
+(``bench/baseline.py`` imports it beside this checkout's)::
 
-    git worktree add /tmp/catchctl-before <commit>
-    python bench/bench_plant_reading.py --baseline-src /tmp/catchctl-before
+    python bench/bench_plant_reading.py --baseline <commit>
 
-``--previous-src DIR`` adds a copy of the code before a change to the plant, in both
-readings, so a speed-up is measured beside what it replaced in the same run.
+``--previous REV`` or ``--previous-src DIR`` adds the code before a change to the plant,
+in both readings, so a speed-up is measured beside what it replaced in the same run.
 
 Medians over all timed steps (``--rounds`` × ``--steps`` per mode; the machine is shared:
 quote medians), the columns taking turns of ``--block`` steps so that they share the
@@ -39,6 +40,14 @@ import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
+from baseline import Baseline, BaselineError, add_arguments, from_args  # noqa: E402
+
+_MODULES = {
+    "load_catalogue": ("catchctl.materials", "load_catalogue"),
+    "ViscoelasticPlant": ("catchctl.model.plant", "ViscoelasticPlant"),
+    "SphereTip": ("catchctl.model.templates", "SphereTip"),
+    "force_patch": ("catchctl.devices.simulator", "force_patch"),
+}
 
 
 def _modes(cc: dict[str, object], reading: str) -> dict[str, Callable[[], Callable[[int], None]]]:
@@ -75,22 +84,29 @@ def _modes(cc: dict[str, object], reading: str) -> dict[str, Callable[[], Callab
     return {"indent-hold": hold, "indent-ramp": ramp, "force": force}
 
 
-def _import_copy(src: str | None) -> dict[str, object]:
-    if src is not None:
-        for name in [m for m in sys.modules if m == "catchctl" or m.startswith("catchctl.")]:
-            del sys.modules[name]
-        sys.path.insert(0, src)
-    mods = {
-        "load_catalogue": importlib.import_module("catchctl.materials").load_catalogue,
-        "ViscoelasticPlant": importlib.import_module("catchctl.model.plant").ViscoelasticPlant,
-        "SphereTip": importlib.import_module("catchctl.model.templates").SphereTip,
-        "force_patch": importlib.import_module("catchctl.devices.simulator").force_patch,
-    }
-    if src is not None:
-        sys.path.remove(src)
-        for name in [m for m in sys.modules if m == "catchctl" or m.startswith("catchctl.")]:
-            del sys.modules[name]
-    return mods
+def _import_copy(baseline: Baseline | None) -> dict[str, object]:
+    """What :func:`_modes` needs, from this checkout (None) or from a baseline's copy."""
+    names = {module for module, _ in _MODULES.values()}
+    if baseline is None:
+        mods = {name: importlib.import_module(name) for name in names}
+    else:
+        mods = baseline.import_package(*names)
+    return {key: getattr(mods[module], attr) for key, (module, attr) in _MODULES.items()}
+
+
+def _copy_modes(baseline: Baseline, reading: str) -> dict[str, Callable[[], Callable[[int], None]]]:
+    """:func:`_modes` of a baseline's copy, built, and building their plants, with the
+    copy's catchctl active: its catalogue reads its own package data, its plant imports
+    its own kernels (``bench/baseline.py``, ``Baseline.active``)."""
+    cc = _import_copy(baseline)
+    with baseline.active():
+        modes = _modes(cc, reading)
+
+    def inside(factory: Callable[[], Callable[[int], None]]) -> Callable[[int], None]:
+        with baseline.active():
+            return factory()
+
+    return {mode: (lambda f=f: inside(f)) for mode, f in modes.items()}
 
 
 def _time_together(
@@ -127,20 +143,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per mode and round")
     ap.add_argument("--rounds", type=int, default=3, help="rounds, each with new plants")
     ap.add_argument("--block", type=int, default=50, help="steps per turn of each column")
-    ap.add_argument("--baseline-src", default=None, help="another catchctl copy to time too")
-    ap.add_argument(
-        "--previous-src",
-        default=None,
-        help="a copy of the code before a change to the plant, timed in both readings too",
-    )
+    add_arguments(ap, default=None, what="another catchctl, its traction step timed too")
+    add_arguments(ap, default=None, prefix="previous", what="the code before a change to the plant")
     args = ap.parse_args(argv)
     columns: dict[str, dict[str, Callable[[], Callable[[int], None]]]] = {}
-    if args.baseline_src:
-        columns["before (baseline copy)"] = _modes(_import_copy(args.baseline_src), "traction")
-    if args.previous_src:
-        previous = _import_copy(args.previous_src)
-        columns["previous traction"] = _modes(previous, "traction")
-        columns["previous contact-layer"] = _modes(previous, "contact-layer")
+    try:
+        baseline, previous = from_args(args), from_args(args, "previous")
+        if baseline is not None:
+            columns["before (baseline copy)"] = _copy_modes(baseline, "traction")
+        if previous is not None:
+            columns["previous traction"] = _copy_modes(previous, "traction")
+            columns["previous contact-layer"] = _copy_modes(previous, "contact-layer")
+    except BaselineError as exc:
+        sys.exit(f"bench_plant_reading: {exc}")
     here = _import_copy(None)
     columns["traction (superseded)"] = _modes(here, "traction")
     columns["contact-layer"] = _modes(here, "contact-layer")

@@ -2,14 +2,17 @@
 
 Run from the repository root::
 
-    python bench/bench_press_process.py [--repeats 5] [--base COMMIT] [--cpu N] [--cold]
+    python bench/bench_press_process.py [--repeats 5] [--baseline REV | --baseline-src DIR
+                                        | --no-baseline] [--cpu N] [--cold]
 
 Each case is a fresh process, spawn to exit (imports, the 17 s simulated press, the MCAP
 log, the report PNG, the summary), pinned to one core with every thread pool at 1. The
-"before" case runs the tree of ``--base`` (default :data:`BASE`, the integration branch
-before this part of issue 14), extracted from git into a temporary folder; the "after"
-case runs this checkout. The two alternate round by round (the order flips every round),
-so that the machine's other load falls on both alike. Reported: median, minimum and
+"before" case runs the baseline's tree (``bench/baseline.py``): ``--baseline REV``
+(``--base`` is the old spelling; default :data:`BASE`, the integration branch before this
+part of issue 14) extracted from git into a temporary folder, or the copy in
+``--baseline-src DIR``; the "after" case runs this checkout (alone with
+``--no-baseline``). The two alternate round by round (the order flips every round), so
+that the machine's other load falls on both alike. Reported: median, minimum and
 maximum of the wall time and of the process's CPU time (user + system, from
 ``wait4``), and the ratios of the medians.
 
@@ -22,17 +25,17 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import io
 import os
 import platform
 import shutil
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
+
+from baseline import BaselineError, add_arguments, from_args
 
 __all__ = ["BASE", "main", "run_press_process"]
 
@@ -66,19 +69,6 @@ def run_press_process(
     if status != 0:
         raise RuntimeError(f"press from {tree} failed (wait status {status})")
     return wall, usage.ru_utime + usage.ru_stime
-
-
-def _extract(commit: str, dest: Path) -> Path:
-    """The package tree of ``commit`` (``git archive``), for PYTHONPATH."""
-    blob = subprocess.run(
-        ["git", "archive", "--format=tar", commit, "catchctl"],
-        cwd=ROOT,
-        capture_output=True,
-        check=True,
-    ).stdout
-    with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
-        tar.extractall(dest, filter="data")
-    return dest
 
 
 def _machine(cpu: int) -> str:
@@ -118,14 +108,18 @@ def main(argv: list[str] | None = None) -> None:
     """Time the before and after presses, interleaved, and print a Markdown table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="rounds (default 5)")
-    ap.add_argument("--base", default=BASE, help=f"the 'before' commit (default {BASE})")
+    add_arguments(ap, default=BASE, aliases=("--base",))
     ap.add_argument("--cpu", type=int, default=max(os.sched_getaffinity(0)), help="core")
     ap.add_argument("--cold", action="store_true", help="also one empty-cache process")
     args = ap.parse_args(argv)
+    try:
+        baseline = from_args(args)
+        trees = {"before": baseline.tree} if baseline is not None else {}
+    except BaselineError as exc:
+        sys.exit(f"bench_press_process: {exc} (run with --no-baseline)")
+    trees["after"] = ROOT
     loads = [_load()]
     with tempfile.TemporaryDirectory() as tmp:
-        base = _extract(args.base, Path(tmp) / "before")
-        trees = {"before": base, "after": ROOT}
         out = Path(tmp) / "out"
         out.mkdir()
         cold = None
@@ -134,28 +128,47 @@ def main(argv: list[str] | None = None) -> None:
             cold = run_press_process(ROOT, out, args.cpu, {"NUMBA_CACHE_DIR": str(cache)})
         for tree in trees.values():  # fill the numba caches, untimed
             run_press_process(tree, out, args.cpu)
-        times: dict[str, list[tuple[float, float]]] = {k: [] for k in trees}
-        for r in range(args.repeats):
-            order = list(trees) if r % 2 == 0 else list(trees)[::-1]
-            for name in order:
-                times[name].append(run_press_process(trees[name], out, args.cpu))
-                shutil.rmtree(out)
-                out.mkdir()
-            loads.append(_load())
-            print(f"round {r + 1}/{args.repeats}, load {loads[-1]}", file=sys.stderr)
-    print("| `catchctl press --material foam` | wall, s: median (min–max) | CPU, s |")
-    print("|---|---:|---:|")
-    wb, cb, text = _row(f"before (`{args.base}`)", times["before"])
-    print(text)
-    wa, ca, text = _row("after (this checkout)", times["after"])
-    print(text)
-    print(f"| after ÷ before | {wa / wb:.2f} | {ca / cb:.2f} |")
-    if cold is not None:
-        print(f"| after, numba cache empty (first process of an install) | {cold[0]:.2f} "
-              f"| {cold[1]:.2f} |")  # fmt: skip
+        times = _rounds(trees, out, args.cpu, args.repeats, loads)
+    _table(times, baseline.label if baseline is not None else None, cold)
     print()
     print(f"{args.repeats} rounds; {_machine(args.cpu)}; load average (1, 5, 15 min) "
           f"from {loads[0]} to {loads[-1]}")  # fmt: skip
+
+
+def _rounds(
+    trees: dict[str, Path], out: Path, cpu: int, repeats: int, loads: list[str]
+) -> dict[str, list[tuple[float, float]]]:
+    """``repeats`` rounds of one press per tree, the order flipping every round."""
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in trees}
+    for r in range(repeats):
+        order = list(trees) if r % 2 == 0 else list(trees)[::-1]
+        for name in order:
+            times[name].append(run_press_process(trees[name], out, cpu))
+            shutil.rmtree(out)
+            out.mkdir()
+        loads.append(_load())
+        print(f"round {r + 1}/{repeats}, load {loads[-1]}", file=sys.stderr)
+    return times
+
+
+def _table(
+    times: dict[str, list[tuple[float, float]]],
+    label: str | None,
+    cold: tuple[float, float] | None,
+) -> None:
+    """The Markdown table: before (if timed), after, their ratio, the cold process."""
+    print("| `catchctl press --material foam` | wall, s: median (min–max) | CPU, s |")
+    print("|---|---:|---:|")
+    if label is not None:
+        wb, cb, text = _row(f"before (`{label}`)", times["before"])
+        print(text)
+    wa, ca, text = _row("after (this checkout)", times["after"])
+    print(text)
+    if label is not None:
+        print(f"| after ÷ before | {wa / wb:.2f} | {ca / cb:.2f} |")
+    if cold is not None:
+        print(f"| after, numba cache empty (first process of an install) | {cold[0]:.2f} "
+              f"| {cold[1]:.2f} |")  # fmt: skip
 
 
 if __name__ == "__main__":
