@@ -454,7 +454,7 @@ def test_a_batch_press_is_the_press_run_directly(small_batch, tmp_path):
                     seed=r.seed, out=tmp_path, run_id="direct",
                     calibration=plan.out / "calibrate-nano-foam" / "calibration.toml")
     )  # fmt: skip
-    assert direct.summary["samples"] == _samples(plan.run_dir(r))
+    assert direct.samples == _samples(plan.run_dir(r))
 
 
 def test_the_batch_table_is_the_mean_of_its_runs(small_batch):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import subprocess
 import sys
 
@@ -15,13 +16,16 @@ from catchctl.batch import warm
 _PROBE = """
 import json, os
 from catchctl.batch import warm
-from catchctl.batch.runner import _Local
+from catchctl.batch.runner import WORKER_ENV, _Local
 backend = _Local(2)
 try:
     states = [backend._pool.submit(warm.inherited).result(timeout=300) for _ in range(2)]
+    worker_env = {k: backend._pool.submit(os.getenv, k).result(timeout=60) for k in WORKER_ENV}
 finally:
     backend.close()
-print(json.dumps({"states": states, "env": os.environ.get(warm.ENV), "parent": os.getpid()}))
+print(json.dumps({"states": states, "env": os.environ.get(warm.ENV), "parent": os.getpid(),
+                  "worker_env": worker_env,
+                  "parent_env": {k: os.environ.get(k) for k in WORKER_ENV}}))
 """
 
 
@@ -30,11 +34,16 @@ print(json.dumps({"states": states, "env": os.environ.get(warm.ENV), "parent": o
     reason="no forkserver here: the workers are spawned and warm themselves",
 )
 def test_workers_inherit_the_imports_and_compiled_kernels():
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
     res = subprocess.run(
-        [sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=600, check=True
-    )
+        [sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=600, check=True,
+        env=env,
+    )  # fmt: skip
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["env"] is None  # the batch process's environment is left as it was
+    # one BLAS thread per worker, as a Dask nanny gives: the same rounding on both backends
+    assert out["worker_env"] == {k: "1" for k in out["worker_env"]}
+    assert out["parent_env"] == {k: None for k in out["parent_env"]}
     expected = [m for ms in warm.WORKER_MODULES.values() for m in ms]
     for state in out["states"]:
         assert state["pid"] != out["parent"]

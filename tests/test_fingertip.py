@@ -217,7 +217,7 @@ def test_realistic_press_tracks_the_true_force_within_5_percent(tmp_path, materi
         PressConfig(material=material, fingertip="px6ax-realistic", out=tmp_path, seed=1)
     )
     assert res.outcome.completed
-    rows = [r for r in res.summary["samples"] if r["available"]]
+    rows = [r for r in res.samples if r["available"]]
     assert len(rows) == 4
     for r in rows:
         assert r["fte_true_n"] < 0.05 * r["target_force_n"], r

@@ -50,7 +50,6 @@ def test_to_dict_is_the_summary_file_and_the_attributes_are_typed(pressed):
     assert pressed.completed and pressed.stop_reason is None
     assert pressed.duration_s == pytest.approx(DURATION_S)
     assert [r["available"] for r in pressed.samples] == [True, True, False]  # 5 s > 3 s
-    assert pressed.summary == pressed.to_dict()  # the old by-key view, still served
 
 
 def test_to_pandas_has_one_row_per_logged_control_sample(pressed):

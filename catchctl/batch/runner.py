@@ -49,7 +49,7 @@ from catchctl.batch.state import (
     move_aside,
 )
 from catchctl.batch.tasks import execute_run, with_config, worker_init
-from catchctl.batch.warm import start_warm_forkserver
+from catchctl.batch.warm import environment, start_warm_forkserver
 from catchctl.core.progress import RunsProgress
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
@@ -206,6 +206,13 @@ def _clock(seconds: float) -> str:
 # --------------------------------------------------------------------------- backends
 
 
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+"""The local workers' environment: one BLAS thread each, as a Dask nanny gives its workers
+(``distributed.nanny.pre-spawn-environ``). A BLAS product summed by more threads rounds
+differently (the plant's truth moved by ~1e-14 N), so this is what makes a run bit-identical
+on either backend; it also keeps ``jobs`` workers from oversubscribing the cores."""
+
+
 class _Local:
     """Worker processes on this machine."""
 
@@ -217,7 +224,7 @@ class _Local:
         self._ctx = multiprocessing.get_context(method)
         if method == "forkserver":
             # the workers fork from a server that imported and compiled once (warm.py)
-            start_warm_forkserver()
+            start_warm_forkserver(WORKER_ENV)
         self._pool = self._new()
 
     def _new(self) -> concurrent.futures.ProcessPoolExecutor:
@@ -226,7 +233,9 @@ class _Local:
         )
 
     def submit(self, spec: dict[str, Any]) -> Any:
-        return self._pool.submit(execute_run, spec)
+        # a spawned worker starts when a run is submitted, and takes the environment then
+        with environment(WORKER_ENV):
+            return self._pool.submit(execute_run, spec)
 
     def wait(self, futures: Iterable[Any], timeout: float) -> set[Any]:
         done, _ = concurrent.futures.wait(

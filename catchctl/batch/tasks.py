@@ -155,11 +155,10 @@ def _press(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     result = run_press(from_data(PressConfig, spec["config"]))
     if result.outcome.interrupted:
         raise _Interrupted(result.outcome.stop_reason or "interrupted")
-    s = result.summary
     return {
-        "stop_reason": s.get("stop_reason"),
-        "completed": s.get("completed"),
-        "samples": s.get("samples"),
+        "stop_reason": result.stop_reason,
+        "completed": result.completed,
+        "samples": result.samples,
         "warnings": list(result.warnings),
         "outputs": ["run.mcap", "report.png", "summary.json"],
     }

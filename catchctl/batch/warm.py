@@ -22,9 +22,9 @@ import contextlib
 import importlib
 import os
 import signal
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 
-__all__ = ["ENV", "WORKER_MODULES", "inherited", "start_warm_forkserver", "warm"]
+__all__ = ["ENV", "WORKER_MODULES", "environment", "inherited", "start_warm_forkserver", "warm"]
 
 ENV = "CATCHCTL_BATCH_WARM"
 """Set (to ``1``) in the forkserver's environment only: its import of this module warms."""
@@ -88,20 +88,28 @@ def inherited() -> dict[str, object]:
 
 
 @contextlib.contextmanager
-def _env(name: str, value: str) -> Iterator[None]:
-    old = os.environ.get(name)
-    os.environ[name] = value
+def environment(values: Mapping[str, str]) -> Iterator[None]:
+    """``os.environ`` updated with ``values`` inside the block (for the processes started
+    in it), as it was after."""
+    old = {name: os.environ.get(name) for name in values}
+    os.environ.update(values)
     try:
         yield
     finally:
-        if old is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = old
+        for name, value in old.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
-def start_warm_forkserver() -> None:
+def start_warm_forkserver(env: Mapping[str, str] | None = None) -> None:
     """Start this process's forkserver now, warming it (see the module docstring).
+
+    Parameters
+    ----------
+    env : mapping, optional
+        More environment for the server, and so for every worker it forks.
 
     A forkserver that runs already (started by earlier work of this process) is kept as
     it is: its workers then warm themselves on their first runs, as before.
@@ -110,8 +118,9 @@ def start_warm_forkserver() -> None:
 
     forkserver.set_forkserver_preload([__name__])
     # the server's environment only: it is spawned now and warms while the batch starts
-    with _env(ENV, "1"):
+    with environment({**(env or {}), ENV: "1"}):
         forkserver.ensure_running()
+
 
 if os.environ.get(ENV) == "1":
     # in the forkserver (see start_warm_forkserver); the workers it forks need not know

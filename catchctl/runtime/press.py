@@ -36,6 +36,7 @@ from catchctl.model.material import Material, Theta
 from catchctl.model.templates import parse_template
 from catchctl.recording import schemas
 from catchctl.recording.writer import RunRecorder
+from catchctl.runtime.blas import single_blas_thread
 from catchctl.runtime.checks import check_float
 from catchctl.runtime.engine import RunOutcome, close_log
 from catchctl.runtime.plausible import check_material, check_theta
@@ -176,12 +177,6 @@ class PressResult:
             "warnings": self.warnings,
             **self.extra_metadata,
         }
-
-    @property
-    def summary(self) -> dict[str, Any]:
-        """:meth:`to_dict`, for callers that still read the summary by key
-        (``catchctl.batch.tasks``)."""
-        return self.to_dict()
 
     def to_pandas(self) -> pd.DataFrame:
         """The press's time series, one row per logged control sample (100 Hz).
@@ -714,6 +709,7 @@ def _result(
     )
 
 
+@single_blas_thread
 def run_press(cfg: PressConfig) -> PressResult:
     """Run one press and write its folder. Everything is checked before anything moves.
 

@@ -18,6 +18,7 @@ from catchctl.errors import InputError
 from catchctl.materials import resolve_material
 from catchctl.model.material import DEFAULT_READING, Material
 from catchctl.model.templates import parse_template
+from catchctl.runtime.blas import single_blas_thread
 from catchctl.runtime.checks import check_float
 from catchctl.runtime.open_loop import OpenLoopRun, ramp_hold, run_open_loop
 from catchctl.runtime.plausible import check_material
@@ -119,6 +120,7 @@ def _mode_and_level(
     return "force", force_n
 
 
+@single_blas_thread
 def simulate(
     material: str,
     duration_s: float,
