@@ -64,8 +64,9 @@ def _stats(samples_s: list[float]) -> dict[str, float]:
 def _runs(duration: float, noise_n: float):
     from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
     from catchctl.identification.excitation import make_program
+    from catchctl.identification.run_data import RunData
     from catchctl.materials import load_catalogue
-    from catchctl.runtime.calibrate import RunData, run_excitation
+    from catchctl.runtime.calibrate import run_excitation
 
     foam = load_catalogue().get("nano-foam")
     station = SimulatedStation(

@@ -43,8 +43,11 @@ import numpy as np
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.errors import CalibrationError
 from catchctl.identification.excitation import make_program
+from catchctl.identification.orchestrate import identify
+from catchctl.identification.run_data import RunData
+from catchctl.identification.verdict import verdict
 from catchctl.materials import load_catalogue
-from catchctl.runtime.calibrate import RunData, _verdict, identify, run_excitation
+from catchctl.runtime.calibrate import run_excitation
 from catchctl.sensing.presets import load_fingertip
 from catchctl.sensing.sensor_model import SensorModel
 
@@ -76,7 +79,7 @@ def _score(ident, mat):
     true = np.append(mat.theta.to_array(), mat.contact_layer_mm)
     est = np.append(ident.theta, ident.layer_mm)
     half = np.append(ident.halfwidth, ident.layer_halfwidth)
-    trustworthy, _ = _verdict(ident, 0.1)  # calibrate's default tolerance
+    trustworthy, _ = verdict(ident, 0.1)  # calibrate's default tolerance
     return {
         "trustworthy": bool(trustworthy),
         "error": (est / true - 1).tolist(),

@@ -348,7 +348,7 @@ def test_the_shipped_calibration_protocol_only_calibrates():
 def test_the_calibration_choices_are_calibrates_own():
     from catchctl.batch import schema
     from catchctl.identification.excitation import KINDS
-    from catchctl.runtime.calibrate import CHANNELS
+    from catchctl.runtime.calibrate_config import CHANNELS
 
     assert schema.CALIBRATION_CHANNELS == CHANNELS
     assert schema.CALIBRATION_PROGRAMS == KINDS

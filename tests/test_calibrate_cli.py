@@ -267,14 +267,14 @@ def test_the_sensor_effects_the_estimator_does_not_model_are_named():
 
     import numpy as np
 
-    from catchctl.runtime.calibrate import _unmodelled_sensor_effects
+    from catchctl.identification.verdict import unmodelled_sensor_effects
     from catchctl.sensing.presets import load_fingertip
 
     for name in ("white-noise", "ideal", "px6ax-realistic"):
-        assert _unmodelled_sensor_effects(load_fingertip(name)) == []
+        assert unmodelled_sensor_effects(load_fingertip(name)) == []
     tip = load_fingertip("px6ax-realistic")
     drifting = dataclasses.replace(tip, drift_n_per_sqrt_s=0.01)
-    assert "baseline drift (0.01 N/√s" in " ".join(_unmodelled_sensor_effects(drifting))
+    assert "baseline drift (0.01 N/√s" in " ".join(unmodelled_sensor_effects(drifting))
 
     class _Frame:
         taxel_force = np.array([0.0, tip.saturation_n - tip.offset_mean_n])
@@ -283,7 +283,7 @@ def test_the_sensor_effects_the_estimator_does_not_model_are_named():
         replayed = False
         frames = (_Frame(),)
 
-    assert "saturation" in " ".join(_unmodelled_sensor_effects(tip, [_Run()]))
+    assert "saturation" in " ".join(unmodelled_sensor_effects(tip, [_Run()]))
 
 
 def test_a_realistic_fingertip_run_blames_nothing_it_models(app, tmp_path):
@@ -305,3 +305,72 @@ def test_a_realistic_fingertip_run_blames_nothing_it_models(app, tmp_path):
     h = load_catalogue().get("nano-foam").contact_layer_mm
     assert abs(summary["contact_layer_mm"] - h) <= summary["contact_layer_halfwidth_95"]
     assert not list(tmp_path.glob("calibration-*.toml"))
+
+
+def _result(true_theta, online):
+    """A CalibrationResult of hand-set numbers (no run): θ̂ 10 % above the truth."""
+    import numpy as np
+
+    from catchctl.identification.result import Identification
+    from catchctl.materials import load_catalogue
+    from catchctl.runtime.calibrate_result import CalibrationResult
+
+    mat = load_catalogue().get("nano-foam")
+    truth = mat.theta.to_array()
+    theta = 1.1 * truth
+    ident = Identification(
+        channel="field",
+        force_source="taxels",
+        theta_online=None if online is None else online * truth,
+        theta=theta,
+        halfwidth=0.05 * np.abs(theta),
+        statistical_halfwidth=0.05 * np.abs(theta),
+        systematic=np.zeros(4),
+        pe=None,
+        history_t=np.array([0.0]),
+        history_theta=theta[None, :],
+        history_error=np.array([[0.0]]),
+        identified=np.array([True, True, False, True]),
+        identifiability="test",
+        notes=[],
+    )
+    return CalibrationResult(
+        material=mat,
+        runs=[],
+        ident=ident,
+        trustworthy=False,
+        verdict=["v"],
+        true_theta=truth if true_theta else None,
+        calibration_path=None,
+        calibration_written=False,
+        log_path=None,
+        figure_path=None,
+        timings={},
+    )
+
+
+@pytest.mark.parametrize(("true_theta", "online"), [(True, 1.2), (False, None)])
+def test_the_result_as_a_table_agrees_with_its_dict(true_theta, online):
+    """to_pandas: one row per θ name, the same numbers as to_dict; the relative columns
+    are what θ̂ = 1.1 θ with a ±5 % interval makes them (10 % error, 5 % half-width).
+    """
+    import numpy as np
+
+    from catchctl.model.material import Theta
+
+    result = _result(true_theta, online)
+    d, df = result.to_dict(), result.to_pandas()
+    assert list(df.index) == list(Theta.NAMES) == list(d["theta"])
+    assert df["estimate"].to_dict() == d["theta"]
+    assert df["halfwidth_95"].to_dict() == d["halfwidth_95"]
+    assert df["identified"].tolist() == d["identified"]
+    assert np.allclose(df["relative_halfwidth"], 0.05)
+    if true_theta:
+        assert df["true"].to_dict() == d["true_theta"]
+        # (1.1 θ − θ)/|θ|: +10 %, and −10 % for λ < 0
+        assert np.allclose(df["error"], 0.1 * np.sign(df["true"]))
+        assert np.allclose(df["online"] / df["true"], online)
+    else:
+        assert d["true_theta"] is None and d["theta_online"] is None
+        assert df[["true", "error", "online"]].isna().all().all()
+    assert result.summary() == d

@@ -179,12 +179,12 @@ def test_each_name_list_and_default_has_one_definition() -> None:
     from catchctl.devices import safety, simulator
     from catchctl.identification import excitation, regressor
     from catchctl.model.material import Theta
-    from catchctl.runtime import calibrate, open_loop, stations
+    from catchctl.runtime import calibrate_config, open_loop, stations
 
     assert excitation.KINDS is names.EXCITATION_KINDS
     assert excitation.DEFAULT_SEQUENCE is names.DEFAULT_EXCITATION_SEQUENCE
     assert regressor.FORCE_SOURCES is names.FORCE_SOURCES
-    assert calibrate.CHANNELS is names.CHANNELS
+    assert calibrate_config.CHANNELS is names.CHANNELS
     assert stations.DEVICES is names.DEVICES
     assert schema.DEVICES is names.DEVICES
     assert press_controller.PROFILES is names.PROFILES

@@ -16,8 +16,10 @@ import pytest
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.identification.excitation import make_program
 from catchctl.identification.layer_fit import face_coefficients
+from catchctl.identification.orchestrate import identify
+from catchctl.identification.run_data import RunData
 from catchctl.materials import load_catalogue
-from catchctl.runtime.calibrate import RunData, identify, run_excitation
+from catchctl.runtime.calibrate import run_excitation
 
 COARSE = {"lateral_spacing_mm": 4.0, "depth_cells": 6}
 LAYERED = load_catalogue(reading="contact-layer")
@@ -168,9 +170,9 @@ def test_sampling_error_without_an_order_takes_the_first_order_bound():
 def test_field_noise_gramian_matches_monte_carlo():
     """A field of pure white noise through the rows: the propagated expected Gramian
     (filter chain × spatial factors) against the Gramian actually accumulated."""
+    from catchctl.identification.field_noise import field_noise_share
     from catchctl.identification.layer_fit import LayerRowBlock
     from catchctl.identification.regressor import FieldRegressor, RegressorSample
-    from catchctl.runtime.calibrate import field_noise_share
 
     mat = LAYERED.get("nano-foam")
     grid = mat.sample.grid(**{"lateral_spacing_mm": 4.0, "depth_cells": 6})
@@ -204,7 +206,8 @@ def test_field_noise_gramian_matches_monte_carlo():
 def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     """1 µm of camera noise per node and frame: uncorrected, the Laplacian's 1/h² makes
     θ̂ 90 % low (measured); with the errors-in-variables correction every interval covers."""
-    from catchctl.runtime.calibrate import _verdict, field_noise_variance, measured_field_noise
+    from catchctl.identification.field_noise import field_noise_variance, measured_field_noise
+    from catchctl.identification.verdict import verdict
 
     mat = LAYERED.get("nano-foam")
     cfg = SimulatorConfig(field_channel=True, field_noise_mm=0.001, quantum_n=0.0, **COARSE)
@@ -219,9 +222,9 @@ def test_a_noisy_full_field_is_corrected_and_its_intervals_cover():
     assert 0.0 < ident.field_noise_share < 1.0
     # a field whose declared noise dominates the rows is never trustworthy, and the
     # verdict says so first, whatever the intervals say
-    ok, lines = _verdict(dataclasses.replace(ident, field_noise_share=0.9), 10.0)
+    ok, lines = verdict(dataclasses.replace(ident, field_noise_share=0.9), 10.0)
     assert not ok and lines[0].startswith("the full field is too noisy: its declared noise")
-    ok, lines = _verdict(dataclasses.replace(ident, field_noise_share=0.1), 10.0)
+    ok, lines = verdict(dataclasses.replace(ident, field_noise_share=0.1), 10.0)
     assert not any("too noisy" in line for line in lines)
 
 

@@ -17,9 +17,11 @@ import pytest
 
 from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 from catchctl.identification.excitation import make_program
+from catchctl.identification.orchestrate import identify
+from catchctl.identification.run_data import RunData
 from catchctl.materials import load_catalogue
 from catchctl.model.material import DEFAULT_READING
-from catchctl.runtime.calibrate import RunData, identify, run_excitation
+from catchctl.runtime.calibrate import run_excitation
 from catchctl.sensing.sensor_model import SensorModel
 
 COARSE = {"lateral_spacing_mm": 4.0, "depth_cells": 6}
@@ -212,16 +214,16 @@ def test_constant_force_is_not_pe_until_replayed_runs_are_stacked():
     ident = identify(const, mat, "field", "taxels")
     assert not ident.pe.persistent
     assert not ident.pe.excited[2] and ident.pe.excited[[0, 1, 3]].all()
-    from catchctl.runtime.calibrate import _verdict
+    from catchctl.identification.verdict import verdict
 
-    ok, lines = _verdict(ident, 0.1)
+    ok, lines = verdict(ident, 0.1)
     assert not ok and any("a2 (force-rate gain) is unexcited" in s for s in lines)
     _, others = _runs(
         "nano-foam", ("multisine", "chirp"), 4.0, 60.0, "coarse", seed=2, reading="traction"
     )
     stacked = identify(const + others, mat, "field", "taxels")
     assert stacked.pe.persistent
-    ok, _ = _verdict(stacked, 0.1)
+    ok, _ = verdict(stacked, 0.1)
     assert ok
     err = stacked.theta / mat.theta.to_array() - 1
     assert np.all(np.abs(err) < 0.01), err
@@ -234,11 +236,11 @@ def test_contact_layer_creep_run_alone_is_weak_and_replay_makes_it_pe():
     """Contact-layer reading: a held force's creep carries γ = a2/a1, but one 4 s creep
     run determines a2 only to noise level (named unexcited, not trustworthy); stacked
     with replayed multisine and chirp runs it is PE and every interval covers the truth."""
-    from catchctl.runtime.calibrate import _verdict
+    from catchctl.identification.verdict import verdict
 
     mat, const = _runs("nano-foam", ("constant",), 4.0, 60.0, "coarse", seed=1)
     ident = identify(const, mat, "field", "taxels")
-    ok, lines = _verdict(ident, 0.1)
+    ok, lines = verdict(ident, 0.1)
     assert not ok and any("a2 (force-rate gain) is unexcited" in s for s in lines)
     _, others = _runs("nano-foam", ("multisine", "chirp"), 4.0, 60.0, "coarse", seed=2)
     stacked = identify(const + others, mat, "field", "taxels")

@@ -1,18 +1,17 @@
 """``catchctl calibrate``: estimate θ = (ε, a1, a2, λ) with the paper's adaptive observer.
 
 Registered in :mod:`catchctl.cli` as ``app.command("calibrate")(calibrate_cmd)``. The work
-is :func:`catchctl.runtime.calibrate.calibrate`; this module only parses options and
-prints. User documentation: ``docs/calibration.md``.
+is :func:`catchctl.runtime.calibrate.calibrate`; this module only parses options, and
+:mod:`~catchctl.commands.calibrate_output` prints. User documentation:
+``docs/calibration.md``.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from typing import Any
 
-import typer
-
+from catchctl.commands.calibrate_output import echo_calibrate, echo_default_material
 from catchctl.commands.common import user_errors
 from catchctl.commands.options import config_command, config_from_cli, flag
 from catchctl.core.defaults import DEFAULT_MATERIAL
@@ -39,7 +38,7 @@ def _calibrate(values: dict[str, Any], as_json: bool) -> None:
     progress and write no calibration file (exit 130, 143, 129).
     """
     if values["material"] is None and not as_json:
-        typer.echo(f"material: {DEFAULT_MATERIAL} (default; choose with --material)")
+        echo_default_material(DEFAULT_MATERIAL)
     cfg = config_from_cli(CalibrateConfig, values, progress=True, command_line=tuple(sys.argv))
     # bad options are answered before the numerics are imported (~1 s); calibrate()
     # repeats the checks (it is also called from Python), which costs microseconds
@@ -49,18 +48,8 @@ def _calibrate(values: dict[str, Any], as_json: bool) -> None:
 
     with terminate_like_interrupt():
         result = calibrate(cfg)
-    if as_json:
-        typer.echo(json.dumps(result.summary(), indent=2, default=float))
-    else:
-        for line in result.report_lines():
-            typer.echo(line)
-    if not result.trustworthy:
-        if cfg.force:
-            typer.echo(
-                "catchctl: warning: calibration written with trustworthy = false (--force)",
-                err=True,
-            )
-            return
+    echo_calibrate(result, as_json, forced=cfg.force)
+    if not result.trustworthy and not cfg.force:
         raise CalibrationError(result.failure)
 
 

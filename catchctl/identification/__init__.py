@@ -15,9 +15,23 @@ user documentation ``docs/calibration.md``. Pure numerics: no I/O, no clock.
   name of the unexcited direction;
 - :mod:`~catchctl.identification.excitation` — force programs inside a material's range;
 - :mod:`~catchctl.identification.face_only` — output-error identification from the
-  contact face alone (taxel forces and displacements).
+  contact face alone (taxel forces and displacements);
 - :mod:`~catchctl.identification.fingertip_inverse` — a fingertip preset's skin creep
   and crosstalk, inverted on the recorded taxel forces before identification.
+
+What calibrate runs on them:
+
+- :mod:`~catchctl.identification.run_data` — one run's frames and what it was;
+- :mod:`~catchctl.identification.orchestrate` — ``identify``: check the stacked runs,
+  undo the fingertip, choose the estimator of the channel and reading;
+- :mod:`~catchctl.identification.full_field` — the full field, face-traction reading
+  (observer and batch LS); :mod:`~catchctl.identification.full_field_layer` — the full
+  field, contact-layer reading (layer_fit.py); :mod:`~catchctl.identification.contact_face`
+  — the contact face alone (face_only.py);
+- :mod:`~catchctl.identification.field_noise` — the full field's declared noise and its
+  share of the rows;
+- :mod:`~catchctl.identification.result` — what an estimator found;
+  :mod:`~catchctl.identification.verdict` — whether it is trustworthy.
 """
 
 __all__: list[str] = []

@@ -580,6 +580,16 @@ class AdaptiveObserver:
         return len(self.blocks) - 1
 
     @property
+    def raw_gramians(self) -> np.ndarray:
+        """``∫ψψᵀ`` so far per row group, shape (2, 4, 4): measured, no noise removed."""
+        return self.acc["gram"]
+
+    @property
+    def noise_sums(self) -> np.ndarray:
+        """The rows' expected noise part ``N_g`` so far per row group, shape (2, 4, 4)."""
+        return self.acc["noise"]
+
+    @property
     def gramian(self) -> np.ndarray:
         """``Σ_g w_g (∫ψψᵀ − N_g)`` so far: the information the estimate uses."""
         return corrected_gramian(self.weights, self.acc["gram"], self.acc["noise"])
