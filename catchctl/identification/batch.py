@@ -164,11 +164,39 @@ def batch_least_squares(
     if not (np.isfinite(block_s) and block_s > 0):
         raise ValueError(f"covariance block length must be > 0 s, got {block_s!r}")
     acc = _sums(steps)
+    live = live_columns(acc["gram"])
+    theta, w = _weighted_solution(acc, live, weighting, ridge)
+    _, rms = group_weights(theta, acc["gram"], acc["score"], acc["yy"], acc["rows"])
+    a_raw = np.tensordot(w, acc["gram"] - acc["noise"], axes=1)
+    a = corrected_gramian(w, acc["gram"], acc["noise"])
+    excited = live & (np.abs(np.diag(a_raw)) > 0)
+    sb = _block_scores(steps, w, theta, block_s)
+    cov, naive, dof = _covariances(sb, np.flatnonzero(excited), a_raw, steps, rms)
+    quantile = float(stats.t.ppf(0.5 + level / 2, dof))
+    half = quantile * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return BatchResult(
+        theta=theta,
+        covariance=cov,
+        naive_covariance=naive,
+        halfwidth=half,
+        dof=dof,
+        n_blocks=sb.shape[0],
+        weights=w,
+        gramian=a,
+        residual_rms=rms,
+        excited=excited,
+        discretisation=np.zeros(_P),
+    )
+
+
+def _weighted_solution(
+    acc: dict[str, np.ndarray], live: np.ndarray, weighting: bool, ridge: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """θ̂ and the group weights, iterated to a fixed point when ``weighting`` (feasible
+    weighted least squares on the noise-corrected Gramians)."""
     w = np.where(acc["rows"] > 0, 1.0, 0.0)
     w = w / w.sum()
     theta = np.zeros(_P)
-
-    live = live_columns(acc["gram"])
 
     def solve(weights: np.ndarray) -> np.ndarray:
         a = np.tensordot(weights, acc["gram"] - acc["noise"], axes=1)
@@ -183,14 +211,14 @@ def batch_least_squares(
         w, _ = group_weights(theta, acc["gram"], acc["score"], acc["yy"], acc["rows"])
         if done:
             break
-    theta = solve(w)
-    _, rms = group_weights(theta, acc["gram"], acc["score"], acc["yy"], acc["rows"])
-    a_raw = np.tensordot(w, acc["gram"] - acc["noise"], axes=1)
-    a = corrected_gramian(w, acc["gram"], acc["noise"])
-    excited = live & (np.abs(np.diag(a_raw)) > 0)
-    idx = np.flatnonzero(excited)
+    return solve(w), w
 
-    # block scores s_b = Σ_g w_g (score_g − (gram_g − N_g) θ) over each run's time blocks
+
+def _block_scores(
+    steps: Sequence[BlockStep], w: np.ndarray, theta: np.ndarray, block_s: float
+) -> np.ndarray:
+    """Block scores ``s_b = Σ_g w_g (score_g − (gram_g − N_g) θ)`` over each run's time
+    blocks, one row a block."""
     blocks: dict[tuple[int, int], np.ndarray] = {}
     start: dict[int, float] = {}
     for s in steps:
@@ -199,7 +227,18 @@ def batch_least_squares(
         contrib = w @ (s.score - (s.gram - s.noise) @ theta)
         acc_b = blocks.get(key)
         blocks[key] = contrib if acc_b is None else acc_b + contrib
-    sb = np.array(list(blocks.values()))
+    return np.array(list(blocks.values()))
+
+
+def _covariances(
+    sb: np.ndarray,
+    idx: np.ndarray,
+    a_raw: np.ndarray,
+    steps: Sequence[BlockStep],
+    rms: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The block-sandwich and the naive (independent rows) covariance of the excited
+    columns ``idx`` (∞ elsewhere), and the sandwich's degrees of freedom."""
     n_blocks = sb.shape[0]
     p = idx.size
     dof = max(n_blocks - p, 1)
@@ -214,21 +253,7 @@ def batch_least_squares(
         live = rms > 0
         c = 1.0 / float(np.sum(1.0 / rms[live] ** 2)) if live.any() else np.inf
         naive[np.ix_(idx, idx)] = mean_dt * c * ainv
-    quantile = float(stats.t.ppf(0.5 + level / 2, dof))
-    half = quantile * np.sqrt(np.maximum(np.diag(cov), 0.0))
-    return BatchResult(
-        theta=theta,
-        covariance=cov,
-        naive_covariance=naive,
-        halfwidth=half,
-        dof=dof,
-        n_blocks=n_blocks,
-        weights=w,
-        gramian=a,
-        residual_rms=rms,
-        excited=excited,
-        discretisation=np.zeros(_P),
-    )
+    return cov, naive, dof
 
 
 def discretisation_error(theta_full: np.ndarray, theta_half_rate: np.ndarray) -> np.ndarray:

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy import stats
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from catchctl.core.frames import SensorFrame
 from catchctl.core.names import PARAM_NAMES
@@ -321,10 +321,32 @@ def compact_traction(
     """
     w = sp.csr_array(force_weights)
     f = np.asarray(forces, dtype=float)
-    y, z = (c.ravel() for c in grid.face_coordinates())
     weight = np.asarray(w.T @ f.sum(axis=0)).ravel()
     if weight.sum() <= 0:
         return np.zeros((f.shape[0], grid.ny, grid.nz))
+    shapes = _contact_shapes(weight, grid, exponents, radii_mm, centre_yz)
+    cols = (w @ shapes.T).T  # (candidates, taxels)
+    norm = np.einsum("ij,ij->i", cols, cols)
+    ok = norm > 0
+    shapes, cols, norm = shapes[ok], cols[ok], norm[ok]
+    proj = f @ cols.T  # (K, candidates)
+    peak = np.maximum(proj, 0.0) / norm[None, :]
+    misfit = -(2.0 * peak * proj - peak**2 * norm[None, :])  # ||pC − F||² − ||F||²
+    best = np.argmin(misfit, axis=1)
+    out = peak[np.arange(f.shape[0]), best][:, None] * shapes[best]
+    return out.reshape(f.shape[0], grid.ny, grid.nz)
+
+
+def _contact_shapes(
+    weight: np.ndarray,
+    grid: Grid,
+    exponents: Sequence[float],
+    radii_mm: np.ndarray | None,
+    centre_yz: tuple[float, float] | None,
+) -> np.ndarray:
+    """The candidate profiles ``(1 − r²/a²)₊^m`` on the face nodes, one row each, about
+    ``centre_yz`` or the centroid of the nodal ``weight`` (:func:`compact_traction`)."""
+    y, z = (c.ravel() for c in grid.face_coordinates())
     if centre_yz is None:
         cy, cz = (weight @ y) / weight.sum(), (weight @ z) / weight.sum()
     else:
@@ -337,16 +359,7 @@ def compact_traction(
         [np.clip(1.0 - r2 / a**2, 0.0, None) ** m for m in exponents for a in radii_mm]
     )
     shapes *= grid.mask.ravel()[None, :]
-    cols = (w @ shapes.T).T  # (candidates, taxels)
-    norm = np.einsum("ij,ij->i", cols, cols)
-    ok = norm > 0
-    shapes, cols, norm = shapes[ok], cols[ok], norm[ok]
-    proj = f @ cols.T  # (K, candidates)
-    peak = np.maximum(proj, 0.0) / norm[None, :]
-    misfit = -(2.0 * peak * proj - peak**2 * norm[None, :])  # ||pC − F||² − ||F||²
-    best = np.argmin(misfit, axis=1)
-    out = peak[np.arange(f.shape[0]), best][:, None] * shapes[best]
-    return out.reshape(f.shape[0], grid.ny, grid.nz)
+    return shapes
 
 
 def cell_inverse(force_weights: sp.sparray, grid: Grid) -> np.ndarray:
@@ -579,11 +592,7 @@ def fit_face(
     signs = _signs(st.size)
     if np.any(st * signs <= 0):
         raise CalibrationError("the fit needs a start with ε, a1, a2 (, h) > 0 and λ < 0")
-    dw = np.asarray(displacement_weights, dtype=float)
-    ny, nz = plant.grid.ny, plant.grid.nz
-    # modal face → taxel displacement in one matrix
-    eye = np.eye(ny * nz).reshape(ny * nz, ny, nz)
-    to_taxels = dw @ plant.from_modes(eye).reshape(ny * nz, ny * nz).T
+    to_taxels = _modes_to_taxels(plant, displacement_weights)
     scale = max(
         float(
             np.sqrt(
@@ -594,6 +603,28 @@ def fit_face(
         ),
         1e-12,
     )
+    residuals = _residuals(plant, to_taxels, runs, signs, scale)
+    sol = _least_squares(residuals, np.log(np.abs(st)), max_nfev)
+    return _face_fit(sol, signs, scale, runs, block_s, rank_tol, level)
+
+
+def _modes_to_taxels(plant: ModalPlant, displacement_weights: np.ndarray) -> np.ndarray:
+    """Modal face → taxel displacement in one matrix."""
+    dw = np.asarray(displacement_weights, dtype=float)
+    ny, nz = plant.grid.ny, plant.grid.nz
+    eye = np.eye(ny * nz).reshape(ny * nz, ny, nz)
+    return dw @ plant.from_modes(eye).reshape(ny * nz, ny * nz).T
+
+
+def _residuals(
+    plant: ModalPlant,
+    to_taxels: np.ndarray,
+    runs: Sequence[FaceData],
+    signs: np.ndarray,
+    scale: float,
+) -> Callable[[np.ndarray], np.ndarray]:
+    """The fit's residuals in log-parameters: the copy's taxel compressions minus the
+    measured ones over every run's window, stacked, in units of the data's RMS."""
 
     def predict(theta: np.ndarray, run: FaceData) -> np.ndarray:
         modes = plant.face_response(theta, run.times, run.traction_modes)
@@ -612,30 +643,35 @@ def fit_face(
             return np.full(n_res, _INVALID_RESIDUAL)
         return np.concatenate(parts)
 
-    p0 = np.log(np.abs(st))
-    if st.size == 4:
-        sol = least_squares(
+    return residuals
+
+
+def _least_squares(
+    residuals: Callable[[np.ndarray], np.ndarray], p0: np.ndarray, max_nfev: int
+) -> OptimizeResult:
+    """Levenberg–Marquardt from ``p0`` (θ's four), or trust-region in a box (with h)."""
+    if p0.size == 4:
+        return least_squares(
             residuals, p0, method="lm", x_scale=1.0, max_nfev=max_nfev, xtol=1e-12, ftol=1e-12
         )
-    else:
-        # the layered copy has directions the face barely sees (docs/model.md §8); within
-        # a box of four decades about the start the fit cannot run off to 0 or ∞ there
-        sol = least_squares(
-            residuals,
-            p0,
-            method="trf",
-            bounds=(p0 - _LOG_BOX, p0 + _LOG_BOX),
-            x_scale=1.0,
-            max_nfev=max_nfev,
-            xtol=1e-12,
-            ftol=1e-12,
-        )
-    theta = signs * np.exp(sol.x)
-    jac = sol.jac
-    r = sol.fun
-    _, s, vt = np.linalg.svd(jac, full_matrices=False)
-    identified = s > rank_tol * s[0]
-    # block sandwich over time blocks of each run
+    # the layered copy has directions the face barely sees (docs/model.md §8); within
+    # a box of four decades about the start the fit cannot run off to 0 or ∞ there
+    return least_squares(
+        residuals,
+        p0,
+        method="trf",
+        bounds=(p0 - _LOG_BOX, p0 + _LOG_BOX),
+        x_scale=1.0,
+        max_nfev=max_nfev,
+        xtol=1e-12,
+        ftol=1e-12,
+    )
+
+
+def _block_scores(
+    jac: np.ndarray, r: np.ndarray, runs: Sequence[FaceData], block_s: float
+) -> np.ndarray:
+    """``Jᵀr`` per time block of each run: the block sandwich's meat, one row a block."""
     blocks = []
     offset = 0
     for run in runs:
@@ -647,9 +683,27 @@ def fit_face(
             idx = (offset + rows[:, None] * n_taxel + np.arange(n_taxel)[None, :]).ravel()
             blocks.append(jac[idx].T @ r[idx])
         offset += t.size * n_taxel
-    sb = np.array(blocks)
+    return np.array(blocks)
+
+
+def _face_fit(
+    sol: OptimizeResult,
+    signs: np.ndarray,
+    scale: float,
+    runs: Sequence[FaceData],
+    block_s: float,
+    rank_tol: float,
+    level: float,
+) -> FaceFit:
+    """θ̂, its block-sandwich covariance and what the Jacobian's SVD says is identified."""
+    theta = signs * np.exp(sol.x)
+    jac = sol.jac
+    r = sol.fun
+    _, s, vt = np.linalg.svd(jac, full_matrices=False)
+    identified = s > rank_tol * s[0]
+    sb = _block_scores(jac, r, runs, block_s)
     n_blocks = sb.shape[0]
-    dof = max(n_blocks - st.size, 1)
+    dof = max(n_blocks - theta.size, 1)
     info = jac.T @ jac
     inv = np.linalg.pinv(info)
     cov = inv @ (sb.T @ sb * (n_blocks / dof)) @ inv
@@ -691,9 +745,7 @@ def reconstruction_bias(
     """
     w = sp.csr_array(force_weights)
     dw = np.asarray(displacement_weights, dtype=float)
-    ny, nz = plant.grid.ny, plant.grid.nz
-    eye = np.eye(ny * nz).reshape(ny * nz, ny, nz)
-    to_taxels = dw @ plant.from_modes(eye).reshape(ny * nz, ny * nz).T
+    to_taxels = _modes_to_taxels(plant, dw)
     synthetic = []
     for run in runs:
         modes = plant.face_response(theta, run.times, run.traction_modes)

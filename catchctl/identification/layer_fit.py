@@ -459,23 +459,15 @@ def _fit(
     steps: Sequence[LayerStep] | None,
     block_s: float,
 ) -> LayerFit:
+    """The five-parameter fit on the noise-corrected Gramians, with the block-sandwich
+    covariance when the per-step sums ``steps`` are given (:func:`fit_layer`)."""
     face_corr = face.copy()
     face_corr[:2, :2] -= noise
     theta = _start(inner, face_corr, hx) if theta0 is None else np.asarray(theta0, float)
     if not np.all(np.isfinite(theta)):
         raise CalibrationError("no finite start for the fit: the rows carry no excitation")
     theta = _SIGNS * np.maximum(_SIGNS * theta, 1e-12 * max(np.abs(theta).max(), 1e-300))
-    r_in, r_face = _psd_root(inner), _psd_root(face_corr)
-    weights = _weights(inner, face_corr, rows, theta, hx)
-    for _ in range(_MAX_WEIGHT_ITERATIONS):
-        new = _gauss_newton(r_in, r_face, weights, theta, hx)
-        w_new = _weights(inner, face_corr, rows, new, hx)
-        done = np.allclose(new, theta, rtol=1e-10, atol=0) and np.allclose(
-            w_new, weights, rtol=1e-6
-        )
-        theta, weights = new, w_new
-        if done:
-            break
+    theta, weights = _weighted_fit(inner, face_corr, rows, theta, hx)
     rss = np.array(
         [
             _quad(inner, _inner_coefficients(theta)[0]),
@@ -493,16 +485,7 @@ def _fit(
     n_blocks, dof = 0, 0
     step_cov = np.full((_P, _P), np.nan)
     if steps is not None:
-        sums: dict[tuple[int, int], np.ndarray] = {}
-        step_meat = np.zeros((_P, _P))
-        for s in steps:
-            key = (s.block, int(s.t // block_s))
-            gb_face = s.face - s.face_noise
-            gb_face[:2, :2] -= s.noise
-            score = weights[0] * j_in.T @ ((s.inner - s.inner_noise) @ c_in)
-            score = score + weights[1] * j_face.T @ (gb_face @ c_face)
-            sums[key] = sums.get(key, 0.0) + score
-            step_meat += np.outer(score, score)
+        sums, step_meat = _scores(steps, weights, (c_in, j_in), (c_face, j_face), block_s)
         n_blocks = len(sums)
         dof = n_blocks - _P
         inv = np.linalg.pinv(info)
@@ -514,6 +497,48 @@ def _fit(
             half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov), 0.0))
     rms = np.sqrt(np.maximum(rss / np.maximum(rows, 1e-300), 0.0))
     return LayerFit(theta, cov, half, dof, n_blocks, weights, rms, info, sv, step_cov)
+
+
+def _weighted_fit(
+    inner: np.ndarray, face_corr: np.ndarray, rows: np.ndarray, theta: np.ndarray, hx: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Newton from ``theta`` and the group weights, iterated to a fixed point."""
+    r_in, r_face = _psd_root(inner), _psd_root(face_corr)
+    weights = _weights(inner, face_corr, rows, theta, hx)
+    for _ in range(_MAX_WEIGHT_ITERATIONS):
+        new = _gauss_newton(r_in, r_face, weights, theta, hx)
+        w_new = _weights(inner, face_corr, rows, new, hx)
+        done = np.allclose(new, theta, rtol=1e-10, atol=0) and np.allclose(
+            w_new, weights, rtol=1e-6
+        )
+        theta, weights = new, w_new
+        if done:
+            break
+    return theta, weights
+
+
+def _scores(
+    steps: Sequence[LayerStep],
+    weights: np.ndarray,
+    inner: tuple[np.ndarray, np.ndarray],
+    face: tuple[np.ndarray, np.ndarray],
+    block_s: float,
+) -> tuple[dict[tuple[int, int], np.ndarray], np.ndarray]:
+    """The score ``Σ_g w_g J_gᵀ G_g c_g`` summed per time block of each run, and the sum
+    of its outer products over single steps (the per-interval covariance's meat).
+    ``inner``, ``face``: each group's coefficients ``c`` and their Jacobian ``J``."""
+    (c_in, j_in), (c_face, j_face) = inner, face
+    sums: dict[tuple[int, int], np.ndarray] = {}
+    step_meat = np.zeros((_P, _P))
+    for s in steps:
+        key = (s.block, int(s.t // block_s))
+        gb_face = s.face - s.face_noise
+        gb_face[:2, :2] -= s.noise
+        score = weights[0] * j_in.T @ ((s.inner - s.inner_noise) @ c_in)
+        score = score + weights[1] * j_face.T @ (gb_face @ c_face)
+        sums[key] = sums.get(key, 0.0) + score
+        step_meat += np.outer(score, score)
+    return sums, step_meat
 
 
 def _gauss_newton(

@@ -67,7 +67,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
@@ -496,6 +496,17 @@ def solve_normal(
     return out
 
 
+class _StepSums(NamedTuple):
+    """One observer step's sums over its blocks, per row group."""
+
+    gram: np.ndarray
+    score: np.ndarray
+    noise: np.ndarray
+    yy: np.ndarray
+    rows: np.ndarray
+    """Rows × dt."""
+
+
 class AdaptiveObserver:
     """The adaptive observer with stacked rows (module docstring for the equations).
 
@@ -610,7 +621,22 @@ class AdaptiveObserver:
         """
         if not updates:
             return self.theta_hat
-        acc = self.acc
+        contribs, dt_max, elapsed = self._advance(updates)
+        if self.forgetting > 0:
+            keep = math.exp(-self.forgetting * dt_max)
+            for v in self.acc.values():
+                v *= keep
+        new = self._accumulate(contribs)
+        if self.keep_steps:
+            self.steps.extend(contribs)
+        self._update_estimate(new, dt_max, elapsed)
+        self._record(new, elapsed)
+        return self.theta_hat
+
+    def _advance(
+        self, updates: Sequence[tuple[int, float, RegressorSample]]
+    ) -> tuple[list[BlockStep], float, float]:
+        """Every listed block's step; the longest step and the latest block clock, s."""
         dt_max = 0.0
         elapsed = 0.0
         contribs = []
@@ -621,27 +647,32 @@ class AdaptiveObserver:
             contribs.append(c)
             dt_max = max(dt_max, c.dt)
             elapsed = max(elapsed, block.elapsed)
-        if self.forgetting > 0:
-            keep = math.exp(-self.forgetting * dt_max)
-            for v in acc.values():
-                v *= keep
+        return contribs, dt_max, elapsed
+
+    def _accumulate(self, contribs: list[BlockStep]) -> _StepSums:
+        """Add the step's sums to the accumulated ones; return the step's."""
         if len(contribs) == 1:
             c = contribs[0]
-            g_new, s_new, n_new = c.gram, c.score, c.noise
-            yy_new, rows_new = c.yy, c.rows * c.dt
+            new = _StepSums(c.gram, c.score, c.noise, c.yy, c.rows * c.dt)
         else:
-            g_new = sum(c.gram for c in contribs)
-            s_new = sum(c.score for c in contribs)
-            n_new = sum(c.noise for c in contribs)
-            yy_new = sum(c.yy for c in contribs)
-            rows_new = sum(c.rows * c.dt for c in contribs)
-        acc["gram"] += g_new
-        acc["score"] += s_new
-        acc["noise"] += n_new
-        acc["yy"] += yy_new
-        acc["rows"] += rows_new
-        if self.keep_steps:
-            self.steps.extend(contribs)
+            new = _StepSums(
+                sum(c.gram for c in contribs),
+                sum(c.score for c in contribs),
+                sum(c.noise for c in contribs),
+                sum(c.yy for c in contribs),
+                sum(c.rows * c.dt for c in contribs),
+            )
+        acc = self.acc
+        acc["gram"] += new.gram
+        acc["score"] += new.score
+        acc["noise"] += new.noise
+        acc["yy"] += new.yy
+        acc["rows"] += new.rows
+        return new
+
+    def _update_estimate(self, new: _StepSums, dt_max: float, elapsed: float) -> None:
+        """θ̂ from the accumulated sums (least squares) or the step's (gradient)."""
+        acc = self.acc
         if self.weighting and self.theta_hat.any():
             self.weights, _ = group_weights(
                 self.theta_hat, acc["gram"], acc["score"], acc["yy"], acc["rows"]
@@ -659,17 +690,19 @@ class AdaptiveObserver:
             )
         else:
             # the paper's law as written: the measured regressor, no noise correction
-            self._gradient(w[0] * g_new[0] + w[1] * g_new[1], w @ s_new, dt_max, elapsed)
+            self._gradient(w[0] * new.gram[0] + w[1] * new.gram[1], w @ new.score, dt_max, elapsed)
+
+    def _record(self, new: _StepSums, elapsed: float) -> None:
+        """θ̂ and the step's error and signal RMS per row group, into :attr:`history`."""
         th = self.theta_hat
         # ||y − ν − ψᵀθ̂||² per row group from the step's sums: no pass over the rows
-        sq = yy_new - 2 * (s_new @ th) + (g_new @ th) @ th
-        n = np.where(rows_new > 0, rows_new, np.inf)
+        sq = new.yy - 2 * (new.score @ th) + (new.gram @ th) @ th
+        n = np.where(new.rows > 0, new.rows, np.inf)
         h = self.history
         h.t.append(elapsed)
         h.theta.append(th.copy())
         h.error_rms.append(np.sqrt(np.maximum(sq, 0.0) / n))
-        h.signal_rms.append(np.sqrt(np.maximum(yy_new, 0.0) / n))
-        return th
+        h.signal_rms.append(np.sqrt(np.maximum(new.yy, 0.0) / n))
 
     def _gradient(self, gram: np.ndarray, score: np.ndarray, dt: float, elapsed: float) -> None:
         d = np.diag(np.tensordot(self.weights, self.acc["gram"], axes=1))

@@ -183,24 +183,7 @@ def pe_report(
         with np.errstate(divide="ignore", invalid="ignore"):
             snr = np.where(nd > 0, np.maximum(d, 0.0) / nd, np.inf)
     excited = alive & (snr >= min_snr)
-    c = np.zeros((4, 4))
-    idx = np.flatnonzero(excited)
-    if idx.size:
-        s = 1.0 / np.sqrt(d[idx])
-        c[np.ix_(idx, idx)] = g[np.ix_(idx, idx)] * s[:, None] * s[None, :]
-    sub = c[np.ix_(idx, idx)] if idx.size else np.zeros((0, 0))
-    ev = np.zeros(4)
-    vec = np.eye(4)
-    if idx.size:
-        mu, v = np.linalg.eigh(sub)
-        full = np.zeros((4, idx.size))
-        full[idx] = v
-        # unexcited parameters are eigen-directions of eigenvalue 0 of C
-        dead = np.flatnonzero(~excited)
-        ev = np.concatenate([np.zeros(dead.size), mu])
-        vec = np.concatenate([np.eye(4)[:, dead], full], axis=1)
-        order = np.argsort(ev, kind="stable")
-        ev, vec = ev[order], vec[:, order]
+    c, ev, vec = _normalised_spectrum(g, d, excited)
     return PEReport(
         c,
         np.maximum(ev, 0.0),
@@ -212,6 +195,28 @@ def pe_report(
         np.sqrt(np.maximum(d, 0.0)),
         alive,
     )
+
+
+def _normalised_spectrum(
+    g: np.ndarray, d: np.ndarray, excited: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``C = D^-1/2 G D^-1/2`` on the excited columns (0 elsewhere) and its eigenvalues
+    and eigenvectors, smallest first; an unexcited parameter is an eigen-direction of
+    eigenvalue 0."""
+    c = np.zeros((4, 4))
+    idx = np.flatnonzero(excited)
+    if not idx.size:
+        return c, np.zeros(4), np.eye(4)
+    s = 1.0 / np.sqrt(d[idx])
+    c[np.ix_(idx, idx)] = g[np.ix_(idx, idx)] * s[:, None] * s[None, :]
+    mu, v = np.linalg.eigh(c[np.ix_(idx, idx)])
+    full = np.zeros((4, idx.size))
+    full[idx] = v
+    dead = np.flatnonzero(~excited)
+    ev = np.concatenate([np.zeros(dead.size), mu])
+    vec = np.concatenate([np.eye(4)[:, dead], full], axis=1)
+    order = np.argsort(ev, kind="stable")
+    return c, ev[order], vec[:, order]
 
 
 def _dominant(v: np.ndarray) -> list[int]:

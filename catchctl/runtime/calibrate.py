@@ -508,16 +508,8 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     t_start = time.perf_counter()
     inputs = _checked_inputs(cfg)
     material = inputs.material
-    runs: list[RunData] = []
     timings: dict[str, float] = {}
-    if cfg.runs > 0:
-        station = _simulated_station(cfg, inputs)
-        t0 = time.perf_counter()
-        runs.extend(
-            _run_excitations(cfg, material, station, inputs.want_field, inputs.calibration_path)
-        )
-        timings["runs_s"] = time.perf_counter() - t0
-    runs.extend(inputs.replays)
+    runs = _all_runs(cfg, inputs, timings)
     t0 = time.perf_counter()
     ident, trustworthy, lines = _identify(cfg, inputs, runs)
     timings["identify_s"] = time.perf_counter() - t0
@@ -550,11 +542,31 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     }
     _write_log(cal_dir / "calibration.mcap", result, png, meta)
     if trustworthy or cfg.force:
-        record = _calibration_record(result)
-        # the previous calibration is kept, never silently replaced (calibration_file.py)
-        with deferred_signals():
-            result.previous_calibration = keep_previous(inputs.calibration_path)
-            write_calibration(inputs.calibration_path, record)
-        result.calibration_written = True
+        _write_calibration(result, inputs.calibration_path)
     timings["total_s"] = time.perf_counter() - t_start
     return result
+
+
+def _all_runs(cfg: CalibrateConfig, inputs: _Inputs, timings: dict[str, float]) -> list[RunData]:
+    """The excitation runs recorded now (timed as ``runs_s``), then the replayed ones."""
+    runs: list[RunData] = []
+    if cfg.runs > 0:
+        station = _simulated_station(cfg, inputs)
+        t0 = time.perf_counter()
+        runs.extend(
+            _run_excitations(
+                cfg, inputs.material, station, inputs.want_field, inputs.calibration_path
+            )
+        )
+        timings["runs_s"] = time.perf_counter() - t0
+    return runs + inputs.replays
+
+
+def _write_calibration(result: CalibrationResult, path: Path) -> None:
+    """Write the calibration file, the previous one kept beside it (calibration_file.py)."""
+    record = _calibration_record(result)
+    # SIGTERM and SIGHUP wait until both the keep and the write are done
+    with deferred_signals():
+        result.previous_calibration = keep_previous(path)
+        write_calibration(path, record)
+    result.calibration_written = True
