@@ -279,6 +279,8 @@ def _run_excitations(
 def _write_log(
     path: Path, result: CalibrationResult, png: bytes | None, meta: dict[str, Any]
 ) -> None:
+    """The θ̂ log: θ̂(t) (at most ~2000 samples), the final θ̂ with its covariance, the
+    summary as metadata and the figure as an attachment."""
     ident = result.ident
     cov = None
     if ident.batch is not None and np.all(np.isfinite(ident.batch.covariance)):
