@@ -373,4 +373,3 @@ def test_the_result_as_a_table_agrees_with_its_dict(true_theta, online):
     else:
         assert d["true_theta"] is None and d["theta_online"] is None
         assert df[["true", "error", "online"]].isna().all().all()
-    assert result.summary() == d

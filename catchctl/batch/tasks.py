@@ -178,7 +178,7 @@ def _calibrate(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     logs = [r.path for r in result.runs if not r.replayed]
     if result.log_path is not None:
         logs.append(result.log_path)
-    summary = result.summary()
+    summary = result.to_dict()
     return {
         "stop_reason": None,
         "theta": summary["theta"],

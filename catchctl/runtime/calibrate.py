@@ -54,6 +54,7 @@ from catchctl.recording import schemas
 from catchctl.recording.reader import open_run
 from catchctl.recording.station_record import RecordedStation, decode_grid, decode_layout
 from catchctl.recording.writer import RunRecorder
+from catchctl.runtime.blas import single_blas_thread
 from catchctl.runtime.calibrate_config import CalibrateConfig
 from catchctl.runtime.calibrate_config import check_calibrate_config as _validate
 from catchctl.runtime.calibrate_config import check_calibrate_outputs as _check_outputs
@@ -495,6 +496,7 @@ def _draw_figure(result: CalibrationResult, cal_dir: Path) -> bytes:
     return png
 
 
+@single_blas_thread
 def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     """Run ``calibrate`` end to end (module docstring).
 

@@ -100,10 +100,6 @@ class CalibrationResult:
             "figure": _path(self.figure_path),
         }
 
-    def summary(self) -> dict[str, Any]:
-        """The same as :meth:`to_dict` (catchctl/batch/tasks.py still calls it so)."""
-        return self.to_dict()
-
     def to_pandas(self) -> pd.DataFrame:
         """θ̂ as a table indexed by θ's names (``epsilon``, ``a1``, ``a2``, ``lambda``).
 
