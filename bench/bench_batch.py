@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from catchctl.batch.protocol import load_protocol
     from catchctl.batch.runner import run_batch
+    from catchctl.commands.batch_output import batch_summary_text
 
     folder = Path(tempfile.mkdtemp(prefix="batch-", dir=ROOT / "bench" / "out"))
     out = folder / "run"
@@ -208,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     wall = time.perf_counter() - t_import
     if result.exit_code:
-        print(result.render(), file=sys.stderr)
+        print(batch_summary_text(result), file=sys.stderr)
     stages = {k: _stage(result.results, k, t0_unix) for k in ("calibrate", "press", "analyze")}
     busy = sum(r.get("wall_s", 0.0) for r in result.results.values())
     record = {

@@ -167,6 +167,7 @@ app.add_typer(devices_app, name="devices")
 
 def _devices_check(values: dict[str, Any]) -> None:
     """Connect, read a few frames, report rates and health; move nothing unless --move."""
+    from catchctl.commands.devices_output import health_report_text
     from catchctl.devices.hardware import check_station, require_hardware_sdks
     from catchctl.devices.station_config import load_station_config
 
@@ -175,7 +176,7 @@ def _devices_check(values: dict[str, Any]) -> None:
     config = load_station_config(cfg.station)
     require_hardware_sdks("devices check")
     report = check_station(config, cfg.frames, cfg.move)
-    typer.echo(report.render())
+    typer.echo(health_report_text(report))
     if not report.ok:
         raise typer.Exit(DeviceError.exit_code)
 

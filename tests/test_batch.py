@@ -35,6 +35,7 @@ from catchctl.batch.runner import run_batch
 from catchctl.batch.schema import SCHEMA
 from catchctl.batch.state import MARKER, STATE_FILE
 from catchctl.commands.batch import batch_cmd
+from catchctl.commands.batch_output import batch_summary_text
 from catchctl.control.gains import parse_gains
 from catchctl.core.progress import RunsProgress
 from catchctl.errors import InputError
@@ -159,7 +160,7 @@ def test_the_dry_run_estimate_is_within_a_factor_1p5_of_the_real_batch(tmp_path)
     t0 = time.perf_counter()
     result = run_batch(load_protocol(proto, out=out), jobs=2, progress=False, echo=lambda s: None)
     wall = time.perf_counter() - t0
-    assert result.exit_code == 0, result.render()
+    assert result.exit_code == 0, batch_summary_text(result)
     print(f"dry-run estimate {estimate} s, real batch {wall:.1f} s")
     assert estimate / 1.5 <= wall <= estimate * 1.5
 
@@ -413,7 +414,7 @@ def small_batch(tmp_path_factory):
 
 def test_a_small_batch_runs_every_press_and_the_analysis(small_batch):
     plan, result = small_batch
-    assert result.exit_code == 0, result.render()
+    assert result.exit_code == 0, batch_summary_text(result)
     assert result.counts()["done"] == len(plan.runs) == 7
     for r in plan.runs:
         d = plan.run_dir(r)
@@ -427,7 +428,7 @@ def test_a_small_batch_runs_every_press_and_the_analysis(small_batch):
     state = json.loads((plan.out / STATE_FILE).read_text())
     assert {v["status"] for v in state["runs"].values()} == {"done"}
     assert state["summary"]["failed"] == 0 and state["summary"]["done"] == 7
-    text = result.render()
+    text = batch_summary_text(result)
     assert "7 done, 0 failed, 0 skipped" in text and "tables:" in text and "figures:" in text
 
 
@@ -487,7 +488,7 @@ def test_the_same_batch_on_a_dask_cluster_gives_identical_results(small_batch, t
     ) as cluster:  # fmt: skip
         result = run_batch(other, scheduler=cluster.scheduler_address, progress=False,
                            echo=lambda line: None)  # fmt: skip
-    assert result.exit_code == 0, result.render()
+    assert result.exit_code == 0, batch_summary_text(result)
     assert result.backend.startswith("dask")
     for r in plan.runs:
         if r.kind == "press":
@@ -525,7 +526,7 @@ def test_resume_redoes_only_the_run_that_was_cut_short(small_batch, tmp_path):
     with pytest.raises(InputError, match="--resume"):
         run_batch(plan, jobs=2, progress=False, echo=lambda line: None)
     result = run_batch(plan, jobs=2, resume=True, progress=False, echo=lambda line: None)
-    assert result.exit_code == 0, result.render()
+    assert result.exit_code == 0, batch_summary_text(result)
     assert result.status == {
         "calibrate-silicone-40a": "skipped",
         "calibrate-nano-foam": "skipped",
@@ -587,7 +588,8 @@ def test_a_failed_run_is_recorded_and_the_batch_goes_on(small_batch, tmp_path):
     state = json.loads((plan.out / STATE_FILE).read_text())
     assert state["runs"]["press-nano-foam-base-t1"]["status"] == "failed"
     assert "no such log file" in state["runs"]["press-nano-foam-base-t1"]["reason"]
-    assert "1 failed" in result.render() and "failed: press-nano-foam-base-t1" in result.render()
+    text = batch_summary_text(result)
+    assert "1 failed" in text and "failed: press-nano-foam-base-t1" in text
 
 
 # --------------------------------------------------------------------------- kill, Ctrl-C
@@ -633,7 +635,7 @@ def test_a_calibration_that_fails_blocks_its_presses(tmp_path):
     assert "not determined" in result.results["calibrate-nano-foam"]["reason"]
     assert "needs calibrate-nano-foam" in result.results["press-nano-foam-base-t1"]["reason"]
     assert not (tmp_path / "out" / "press-nano-foam-base-t1").exists()
-    assert "2 not run" in result.render()
+    assert "2 not run" in batch_summary_text(result)
 
 
 # slow: a real kill -9 of a batch process; the default tier resumes what a kill leaves in
@@ -653,7 +655,7 @@ def test_resume_after_the_batch_is_killed_part_way(tmp_path):
     done_before = _fingerprint(first)
 
     result = run_batch(plan, jobs=2, resume=True, progress=False, echo=lambda line: None)
-    assert result.exit_code == 0, result.render()
+    assert result.exit_code == 0, batch_summary_text(result)
     assert result.status[plan.runs[0].run_id] == "skipped"
     assert all(s in ("done", "skipped") for s in result.status.values())
     assert _fingerprint(first) == done_before
@@ -683,5 +685,5 @@ def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
     statuses = {v["status"] for v in state["runs"].values()}
     assert "interrupted" in statuses and "running" not in statuses
     result = run_batch(plan, resume=True, jobs=2, progress=False, echo=lambda line: None)
-    assert result.exit_code == 0, result.render()
+    assert result.exit_code == 0, batch_summary_text(result)
     assert all(s in ("done", "skipped") for s in result.status.values())

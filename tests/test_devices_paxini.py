@@ -18,6 +18,7 @@ from emulators import make_layout, make_station_config
 from emulators.paxini_board import HighSpeedBoardEmulator, SerialConverterEmulator
 from emulators.realman_sdk import install
 
+from catchctl.commands.devices_output import health_report_text
 from catchctl.core.commands import DepthCommand
 from catchctl.devices.hardware import HardwareStation
 from catchctl.devices.paxini import PaxiniTactile, taxel_order
@@ -273,4 +274,4 @@ def test_check_station_end_to_end_on_the_m2826_at_60_hz(monkeypatch):
     assert report.resultant_mean_n == pytest.approx(25.5) and report.resultant_std_n == 0.0
     assert report.firmware == "EMU-HS FW02.22" and report.module == "Index-Tip"
     assert not {"rm_movel", "rm_movep_canfd"} & set(ctl.names())
-    assert "frame rate  " in report.render()
+    assert "frame rate  " in health_report_text(report)

@@ -18,6 +18,7 @@ import pytest
 from emulators import BASE_STATION, make_layout, make_station_config
 from emulators.realman_sdk import FakeController, install, make_module
 
+from catchctl.commands.devices_output import health_report_text
 from catchctl.core.commands import DepthCommand, ForceCommand
 from catchctl.devices import hardware
 from catchctl.devices.hardware import HardwareStation, check_station, require_hardware_sdks
@@ -393,7 +394,7 @@ def test_check_station_reads_without_moving_unless_asked(ctl):
     assert report.frame_rate_hz == pytest.approx(100.0)
     assert not {"rm_movel", "rm_movep_canfd"} & set(ctl.names())
     np.testing.assert_allclose(report.arm_pose[:3], [300.0, 0.0, 300.0])
-    text = report.render()
+    text = health_report_text(report)
     assert "frames      20/20" in text and "moved       no" in text and text.endswith("OK")
     moved = check_station(
         cfg,
@@ -419,7 +420,7 @@ def test_check_station_lists_problems_instead_of_raising(monkeypatch):
     )
     assert not report.ok
     assert any("could not connect" in p for p in report.problems)
-    assert "PROBLEMS" in report.render()
+    assert "PROBLEMS" in health_report_text(report)
 
 
 def test_check_station_without_sdks_says_what_to_install(monkeypatch):

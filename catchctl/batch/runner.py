@@ -42,7 +42,6 @@ from typing import Any
 from catchctl.batch.config import MAX_JOBS
 from catchctl.batch.plan import Plan, RunSpec
 from catchctl.batch.state import (
-    MARKER,
     BatchState,
     batch_lock,
     check_run,
@@ -144,63 +143,6 @@ class BatchOutcome:
             "stopped_runs": stopped,
             "analysis": str(self.analysis_dir) if self.analysis_dir else None,
         }
-
-    def render(self) -> str:
-        """The summary in words: counts, wall time, failures, where the results are."""
-        c = self.counts()
-        lines = [
-            f"batch {self.plan.name}: {len(self.status)} runs: {c['done']} done, "
-            f"{c['failed']} failed, {c['skipped']} skipped (complete before)"
-            + (f", {c['blocked']} not run (what they need failed)" if c["blocked"] else "")
-            + (f", {c['interrupted']} interrupted" if c["interrupted"] else "")
-            + (f", {c['pending']} not started" if c["pending"] else "")
-            + f"; wall time {_clock(self.wall_s)} on {self.backend}"
-        ]
-        summary = self.summary()
-        for run_id, reason in summary["failed_runs"].items():
-            lines.append(f"  failed: {run_id}: {reason}")
-        blocked = list(summary["blocked_runs"])
-        if blocked:
-            shown = ", ".join(blocked[:4]) + (
-                f" and {len(blocked) - 4} more" if len(blocked) > 4 else ""
-            )
-            lines.append(f"  not run (what they need failed): {shown}")
-        for run_id, reason in summary["stopped_runs"].items():
-            lines.append(f"  stopped early (complete, kept apart by analyze): {run_id}: {reason}")
-        for p in self.moved_aside:
-            lines.append(f"  moved aside (incomplete): {p}")
-        cals = [
-            r
-            for r in self.plan.runs
-            if r.kind == "calibrate" and self.status[r.run_id] in ("done", "skipped")
-        ]
-        if cals:
-            lines.append(
-                f"calibration files: {len(cals)}, "
-                f"{self.plan.out}/calibrate-<material>/calibration.toml"
-            )
-        if self.analysis_dir is not None:
-            d = self.analysis_dir
-            tables = sorted(
-                p.name
-                for p in d.iterdir()
-                if p.suffix in (".csv", ".md", ".json") and p.name != MARKER
-            )
-            figures = sorted(p.name for p in d.iterdir() if p.suffix == ".png")
-            lines.append(f"tables: {d}/ ({', '.join(tables)})")
-            if figures:
-                lines.append(f"figures: {d}/ ({', '.join(figures)})")
-        lines.append(f"runs: {self.plan.out}/ (state: {self.plan.out / 'batch-state.json'})")
-        if self.interrupted:
-            lines.append("interrupted: continue with --resume")
-        elif c["failed"] or c["blocked"]:
-            lines.append("some runs did not complete: run again with --resume to retry them")
-        return "\n".join(lines)
-
-
-def _clock(seconds: float) -> str:
-    s = round(seconds)
-    return f"{s // 60}:{s % 60:02d}" if s >= 60 else f"{seconds:.1f} s"
 
 
 # --------------------------------------------------------------------------- backends

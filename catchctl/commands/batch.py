@@ -37,6 +37,7 @@ def _batch(values: dict[str, Any]) -> None:
     check_ranges(cfg)
     from catchctl.batch.protocol import load_protocol
     from catchctl.batch.runner import run_batch
+    from catchctl.commands.batch_output import batch_summary_text
 
     plan = load_protocol(cfg.protocol, out=cfg.out)
     if cfg.dry_run:
@@ -45,7 +46,7 @@ def _batch(values: dict[str, Any]) -> None:
     result = run_batch(
         plan, jobs=cfg.jobs, scheduler=cfg.scheduler, resume=cfg.resume, argv=list(sys.argv)
     )
-    typer.echo(result.render())
+    typer.echo(batch_summary_text(result))
     if result.exit_code:
         raise typer.Exit(result.exit_code)
 

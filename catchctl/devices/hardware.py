@@ -383,55 +383,6 @@ class HealthReport:
         """True when nothing is wrong."""
         return not self.problems
 
-    def render(self) -> str:
-        """The report as plain text, one fact per line."""
-
-        def num(v: float | None, fmt: str, unit: str = "") -> str:
-            return "n/a" if v is None else f"{v:{fmt}}{unit}"
-
-        lines = [
-            f"station  {self.station}",
-            f"tactile  {self.tactile}"
-            + (f"  firmware {self.firmware}" if self.firmware else "")
-            + (f"  module {self.module}" if self.module else ""),
-            f"  frames      {self.frames_received}/{self.frames_requested}",
-            f"  frame rate  {num(self.frame_rate_hz, '.1f', ' Hz')} "
-            f"(nominal {self.nominal_rate_hz:.1f} Hz)",
-            f"  errors      checksum {self.checksum_errors}, frame {self.frame_errors}, "
-            f"device {self.device_errors}, timeouts {self.timeouts}",
-            f"  at rest     resultant {num(self.resultant_mean_n, '.3f', ' N')} "
-            f"± {num(self.resultant_std_n, '.3f', ' N')}",
-            f"arm      {self.arm}",
-            "  pose        "
-            + (
-                "n/a"
-                if self.arm_pose is None
-                else "x {:.2f} y {:.2f} z {:.2f} mm, rx {:.3f} ry {:.3f} rz {:.3f} rad".format(
-                    *self.arm_pose
-                )
-            ),
-            "  joints      "
-            + (
-                "n/a"
-                if self.arm_joints_deg is None
-                else " ".join(f"{j:.2f}" for j in self.arm_joints_deg) + " deg"
-            ),
-            f"  errors      {', '.join(self.arm_errors) if self.arm_errors else 'none'}",
-            f"  state read  {num(self.state_read_ms, '.2f', ' ms')}",
-            "  moved       "
-            + (
-                f"yes, to the approach pose (error {num(self.move_error_mm, '.2f', ' mm')})"
-                if self.moved
-                else "no"
-            ),
-        ]
-        if self.problems:
-            lines.append("PROBLEMS")
-            lines += [f"  - {p}" for p in self.problems]
-        else:
-            lines.append("OK")
-        return "\n".join(lines)
-
 
 def check_station(
     config: StationConfig,

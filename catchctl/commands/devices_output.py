@@ -1,0 +1,60 @@
+"""What ``catchctl devices check`` prints."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from catchctl.devices.hardware import HealthReport
+
+__all__ = ["health_report_text"]
+
+
+def health_report_text(report: HealthReport) -> str:
+    """A station check's report as plain text, one fact per line."""
+
+    def num(v: float | None, fmt: str, unit: str = "") -> str:
+        return "n/a" if v is None else f"{v:{fmt}}{unit}"
+
+    lines = [
+        f"station  {report.station}",
+        f"tactile  {report.tactile}"
+        + (f"  firmware {report.firmware}" if report.firmware else "")
+        + (f"  module {report.module}" if report.module else ""),
+        f"  frames      {report.frames_received}/{report.frames_requested}",
+        f"  frame rate  {num(report.frame_rate_hz, '.1f', ' Hz')} "
+        f"(nominal {report.nominal_rate_hz:.1f} Hz)",
+        f"  errors      checksum {report.checksum_errors}, frame {report.frame_errors}, "
+        f"device {report.device_errors}, timeouts {report.timeouts}",
+        f"  at rest     resultant {num(report.resultant_mean_n, '.3f', ' N')} "
+        f"± {num(report.resultant_std_n, '.3f', ' N')}",
+        f"arm      {report.arm}",
+        "  pose        "
+        + (
+            "n/a"
+            if report.arm_pose is None
+            else "x {:.2f} y {:.2f} z {:.2f} mm, rx {:.3f} ry {:.3f} rz {:.3f} rad".format(
+                *report.arm_pose
+            )
+        ),
+        "  joints      "
+        + (
+            "n/a"
+            if report.arm_joints_deg is None
+            else " ".join(f"{j:.2f}" for j in report.arm_joints_deg) + " deg"
+        ),
+        f"  errors      {', '.join(report.arm_errors) if report.arm_errors else 'none'}",
+        f"  state read  {num(report.state_read_ms, '.2f', ' ms')}",
+        "  moved       "
+        + (
+            f"yes, to the approach pose (error {num(report.move_error_mm, '.2f', ' mm')})"
+            if report.moved
+            else "no"
+        ),
+    ]
+    if report.problems:
+        lines.append("PROBLEMS")
+        lines += [f"  - {p}" for p in report.problems]
+    else:
+        lines.append("OK")
+    return "\n".join(lines)
