@@ -271,25 +271,29 @@ def spectral_contact_step(
     state: np.ndarray, now: int, inv: np.ndarray, dvec: np.ndarray, fops: np.ndarray,
     s_y: np.ndarray, s_z: np.ndarray, scal: np.ndarray, flags: np.ndarray,
     layer: np.ndarray, lnow: int, lw: np.ndarray, trac: np.ndarray, trac_prev: np.ndarray,
-    gap: np.ndarray, depth: float, reach: np.ndarray, reach_rows: np.ndarray,
+    gap: np.ndarray, depths: np.ndarray, owner: np.ndarray, reach: np.ndarray,
+    reach_rows: np.ndarray,
     s_yr: np.ndarray, last: np.ndarray, active: np.ndarray, fac_a: np.ndarray,
     fac_b: np.ndarray, q: np.ndarray, work: np.ndarray, have_free: bool, resume: int,
 ) -> int:  # fmt: skip
-    """One position-in step: the rigid tip imposes ``φ = depth − gap`` where it touches.
+    """One position-in step: the rigid tips impose ``φ = depth − gap`` where they touch.
 
     The traction is the constraint's multiplier, ``t ≥ 0``, found by the primal–dual
     active-set iteration on the face Green's matrix ``G`` (``κ G`` maps a face traction
     to its face compression): on the active set ``κ G_AA q_A = target − free face``, and
     a node is active next if it pushes (``q > 0``) or is penetrated (face below
-    ``target − 10⁻¹² max(1, |depth|)``). The iteration works on the nodes the tip can
-    reach only; nothing else can touch.
+    ``target − 10⁻¹² max(1, |depth|)``). The iteration works on the nodes the tips can
+    reach only; nothing else can touch. Several fingertips are one tip with a piecewise
+    target: a node's depth is its owner's (:class:`catchctl.model.fingers.Footprints`).
 
     Parameters
     ----------
     gap : ndarray, shape (nm,)
-        The template's height above its lowest point (``inf`` where it cannot reach).
-    depth : float
-        The tip's depth, mm.
+        The owning template's height above its lowest point (``inf`` where none reaches).
+    depths : ndarray, shape (n_tips,)
+        The tips' depths, mm.
+    owner : ndarray of int64, shape (nm,)
+        The tip each node belongs to (any where ``gap`` is ``inf``).
     reach, reach_rows, s_yr : ndarray
         Flat indices of the nodes the tip can reach (increasing), the face rows they lie
         in and ``S_y`` on those rows.
@@ -316,98 +320,147 @@ def spectral_contact_step(
         :data:`DIVERGED`.
     """
     nm = work.shape[1]
-    nr = reach.size
     kappa = scal[0]
-    free_m, src = work[_FREE], work[_SOURCE]
-    free, face, total = work[_A], work[_B], work[_C]
-    # reach-space arrays (first nr entries of their rows)
-    target, limit, q_r = work[_TARGET], work[_LIMIT], work[_D]
-    on = np.empty(nr, dtype=np.int64)
-    q_a = np.empty(nr)
     if resume == 0:
         if not have_free:
-            free_face(state, now, inv, dvec, scal[5], scal[6], flags[0] != 0, free_m)
-        tol = 1e-12 * max(1.0, abs(depth))
-        for r in range(nr):
-            target[r] = depth - gap[reach[r]]
-            limit[r] = target[r] - tol
-        q[:] = 0.0
-        _history_and_source(flags, scal, layer, lnow, lw, trac, trac_prev, q, s_y, s_z, work)
-        g, gain = fops[0], fops[1]
-        for n in range(nm):
-            total[n] = free_m[n] + g[n] * src[n]
-            if flags[1]:
-                total[n] *= gain[n]
-        _free_on_rows(total, s_yr, reach_rows, s_z, face)
-        active[:] = False
-        for r in range(nr):
-            n = reach[r]
-            free[r] = face[n]
-            active[n] = (free[r] < limit[r]) or last[n]
+            free_face(state, now, inv, dvec, scal[5], scal[6], flags[0] != 0, work[_FREE])
+        _contact_start(
+            fops, s_y, s_z, scal, flags, layer, lnow, lw, trac, trac_prev, gap, depths,
+            owner, reach, reach_rows, s_yr, last, active, q, work,
+        )  # fmt: skip
         iterations = 0
     else:
         iterations = resume - 1
-    k = 0
-    for r in range(nr):
-        if active[reach[r]]:
-            k += 1
-    if k > 0:
-        while True:
-            iterations += 1
-            if iterations > _MAX_ITERATIONS:
-                return DIVERGED
-            k = 0
-            for r in range(nr):
-                q_r[r] = 0.0
-                face[r] = free[r]
-                if active[reach[r]]:
-                    on[k] = r
-                    k += 1
-            if k > 0:
-                if _factor_matches(fac_a, on, k):
-                    fac = fac_a
-                elif _factor_matches(fac_b, on, k):
-                    fac = fac_b
-                else:
-                    return -iterations
-                # q_A = G_AA⁻¹ (target − free)_A / κ as a sum of the inverse's columns
-                # (stored as rows): vector work, the same sums in the same order as the
-                # dot products
-                base = 1 + k
-                for a in range(k):
-                    q_a[a] = 0.0
-                for b in range(k):
-                    gb = target[on[b]] - free[on[b]]
-                    row = base + b * k
-                    for a in range(k):
-                        q_a[a] += fac[row + a] * gb
-                for a in range(k):
-                    q_r[on[a]] = q_a[a] / kappa
-                base += k * k
-                for a in range(k):
-                    c = kappa * q_r[on[a]]
-                    row = base + a * nr
-                    for r in range(nr):
-                        face[r] += c * fac[row + r]
-            changed = False
-            for r in range(nr):
-                n = reach[r]
-                new = (q_r[r] > 0.0) or (face[r] < limit[r])
-                if new != active[n]:
-                    changed = True
-                    active[n] = new
-            if not changed:
-                break
-        for r in range(nr):
-            q[reach[r]] = max(q_r[r], 0.0)
+    iterations = _active_set(reach, active, fac_a, fac_b, kappa, q, work, iterations)
+    if iterations < 0:
+        return iterations
     # the whole face source: the free step's and the contact traction's
+    free, total = work[_A], work[_C]
     for n in range(nm):
         free[n] = kappa * q[n]
     lateral(free, s_y, s_z, total)
     for n in range(nm):
-        total[n] += src[n]
+        total[n] += work[_SOURCE][n]
     _finish(state, now, inv, dvec, fops, flags, scal, layer, lnow, total, work)
     return iterations
+
+
+@_jit
+def _contact_start(
+    fops: np.ndarray, s_y: np.ndarray, s_z: np.ndarray, scal: np.ndarray,
+    flags: np.ndarray, layer: np.ndarray, lnow: int, lw: np.ndarray, trac: np.ndarray,
+    trac_prev: np.ndarray, gap: np.ndarray, depths: np.ndarray, owner: np.ndarray,
+    reach: np.ndarray, reach_rows: np.ndarray, s_yr: np.ndarray, last: np.ndarray,
+    active: np.ndarray, q: np.ndarray, work: np.ndarray,
+) -> None:  # fmt: skip
+    """A new contact step's targets, limits, free face on the reach and first active set.
+
+    Reach-space rows of ``work`` (first ``nr`` entries): ``_TARGET``, ``_LIMIT``, and the
+    free face in ``_A``; ``q`` is zeroed and the step's source is in ``work[_SOURCE]``.
+    """
+    nm, nr = work.shape[1], reach.size
+    free_m, src = work[_FREE], work[_SOURCE]
+    free, face, total = work[_A], work[_B], work[_C]
+    target, limit = work[_TARGET], work[_LIMIT]
+    for r in range(nr):
+        n = reach[r]
+        depth = depths[owner[n]]
+        target[r] = depth - gap[n]
+        limit[r] = target[r] - 1e-12 * max(1.0, abs(depth))
+    q[:] = 0.0
+    _history_and_source(flags, scal, layer, lnow, lw, trac, trac_prev, q, s_y, s_z, work)
+    g, gain = fops[0], fops[1]
+    for n in range(nm):
+        total[n] = free_m[n] + g[n] * src[n]
+        if flags[1]:
+            total[n] *= gain[n]
+    _free_on_rows(total, s_yr, reach_rows, s_z, face)
+    active[:] = False
+    for r in range(nr):
+        n = reach[r]
+        free[r] = face[n]
+        active[n] = (free[r] < limit[r]) or last[n]
+
+
+@_jit
+def _active_set(
+    reach: np.ndarray, active: np.ndarray, fac_a: np.ndarray, fac_b: np.ndarray,
+    kappa: float, q: np.ndarray, work: np.ndarray, iterations: int,
+) -> int:  # fmt: skip
+    """The primal–dual active-set iteration from ``active``; writes ``q`` when it settles.
+
+    Returns the iterations taken, ``−k`` if iteration ``k`` needs a factor of ``active``
+    that is neither of the two at hand, or :data:`DIVERGED`.
+    """
+    nr = reach.size
+    free, face = work[_A], work[_B]
+    target, limit, q_r = work[_TARGET], work[_LIMIT], work[_D]
+    on = np.empty(nr, dtype=np.int64)
+    q_a = np.empty(nr)
+    k = 0
+    for r in range(nr):
+        if active[reach[r]]:
+            k += 1
+    if k == 0:
+        return iterations
+    while True:
+        iterations += 1
+        if iterations > _MAX_ITERATIONS:
+            return DIVERGED
+        k = 0
+        for r in range(nr):
+            q_r[r] = 0.0
+            face[r] = free[r]
+            if active[reach[r]]:
+                on[k] = r
+                k += 1
+        if k > 0:
+            if _factor_matches(fac_a, on, k):
+                _solve_on(fac_a, on, k, nr, kappa, target, free, q_a, q_r, face)
+            elif _factor_matches(fac_b, on, k):
+                _solve_on(fac_b, on, k, nr, kappa, target, free, q_a, q_r, face)
+            else:
+                return -iterations
+        changed = False
+        for r in range(nr):
+            n = reach[r]
+            new = (q_r[r] > 0.0) or (face[r] < limit[r])
+            if new != active[n]:
+                changed = True
+                active[n] = new
+        if not changed:
+            break
+    for r in range(nr):
+        q[reach[r]] = max(q_r[r], 0.0)
+    return iterations
+
+
+@_jit
+def _solve_on(
+    fac: np.ndarray, on: np.ndarray, k: int, nr: int, kappa: float, target: np.ndarray,
+    free: np.ndarray, q_a: np.ndarray, q_r: np.ndarray, face: np.ndarray,
+) -> None:  # fmt: skip
+    """``q_A = G_AA⁻¹ (target − free)_A / κ`` on the set ``on[:k]``, and the face it makes.
+
+    A sum of the inverse's columns (stored as rows): vector work, the same sums in the
+    same order as the dot products.
+    """
+    base = 1 + k
+    for a in range(k):
+        q_a[a] = 0.0
+    for b in range(k):
+        gb = target[on[b]] - free[on[b]]
+        row = base + b * k
+        for a in range(k):
+            q_a[a] += fac[row + a] * gb
+    for a in range(k):
+        q_r[on[a]] = q_a[a] / kappa
+    base += k * k
+    for a in range(k):
+        c = kappa * q_r[on[a]]
+        row = base + a * nr
+        for r in range(nr):
+            face[r] += c * fac[row + r]
 
 
 def pack_factor(positions: np.ndarray, inverse: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -22,6 +22,10 @@ Two ways to drive it:
   imposes ``φ = d − g`` where it touches; the traction is the multiplier of that
   constraint, unilateral (``t ≥ 0``, no adhesion), found by a primal–dual active-set
   iteration on the face Green's matrix every step.
+* :meth:`ViscoelasticPlant.step_fingers` — position in with N rigid fingertips, each at
+  its own depth on its own footprint (:mod:`catchctl.model.fingers`); ``step_indent`` is
+  its N = 1 case. :meth:`ViscoelasticPlant.step_finger_forces` is force in with one
+  unit-resultant traction patch per fingertip.
 
 Time stepping is BDF2 (second order, L-stable) or backward Euler. BDF2 is started — after
 a reset, and in position-in again at a corner of the depth program (a ramp that starts or
@@ -33,7 +37,7 @@ Pure numerics: no I/O, no clock; ``t`` counts steps of ``dt``.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -42,6 +46,7 @@ import scipy.linalg as sla
 
 from catchctl.core.defaults import CONTROL_DT_S
 from catchctl.errors import InputError
+from catchctl.model.fingers import FingerPlacement, Footprints
 from catchctl.model.grid import Grid
 from catchctl.model.laplacian import face_source_scale
 from catchctl.model.material import Theta
@@ -510,6 +515,11 @@ class ViscoelasticPlant:
         self._zero_src.flags.writeable = False
         self._face_y, self._face_z = grid.face_coordinates()
         self._gap_cache: tuple[Template, tuple[float, float], np.ndarray] | None = None
+        self._fingers_cache: tuple[tuple[FingerPlacement, ...], Footprints] | None = None
+        self._one_owner = np.zeros(grid.n_face, dtype=np.int64)
+        self._owner = self._one_owner
+        self._n_fingers = 1
+        self._known_fingers: dict[tuple[FingerPlacement, ...], Footprints] = {}
         self._reach_cache = np.zeros(grid.n_face, dtype=bool)
         self._full_mask = bool(grid.mask.all())
         self._zero_face = np.zeros(grid.mask.shape)
@@ -548,7 +558,7 @@ class ViscoelasticPlant:
         self._active = np.zeros(self.grid.n_face, dtype=bool)
         self._steps = 0
         self._history = phi_prev is not None
-        self._inputs: list[float] = []
+        self._inputs: list = []  # the last inputs: floats, or one array per fingertip
 
     @property
     def phi(self) -> np.ndarray:
@@ -688,7 +698,7 @@ class ViscoelasticPlant:
         return src, hist[1]
 
     # -- stepping --------------------------------------------------------------------
-    def _plan(self, level: float, corners: bool = True) -> Coefficients | None:
+    def _plan(self, level: float | np.ndarray, corners: bool = True) -> Coefficients | None:
         """The coefficients of this step, or None for a self-starting (extrapolated) step.
 
         A corner is where the input's slope jumps: its second difference is more than
@@ -704,13 +714,19 @@ class ViscoelasticPlant:
             slope_now, slope_before = level - x[-1], x[-1] - x[-2]
             bend = slope_now - slope_before
             bend_before = slope_before - (x[-2] - x[-3]) if len(x) >= 3 else 0.0
-            if abs(bend) > _CORNER * max(abs(slope_now), abs(slope_before)) and abs(
+            if isinstance(bend, np.ndarray):
+                # several fingertips: a corner of any one's program restarts the step
+                size = np.maximum(np.abs(slope_now), np.abs(slope_before))
+                sharp = np.abs(bend) > 4.0 * np.abs(bend_before)
+                if np.any((np.abs(bend) > _CORNER * size) & sharp):
+                    return None
+            elif abs(bend) > _CORNER * max(abs(slope_now), abs(slope_before)) and abs(
                 bend
             ) > 4.0 * abs(bend_before):
                 return None
         return _BDF2
 
-    def _remember(self, level: float) -> None:
+    def _remember(self, level: float | np.ndarray) -> None:
         self._inputs = [*self._inputs[-2:], level]
 
     def _advance(
@@ -880,26 +896,71 @@ class ViscoelasticPlant:
         """
         depth_mm = float(depth_mm)
         gap = self._gap(template, centre_yz)
-        plan = self._plan(depth_mm)
+        return self._indent(gap, depth_mm, np.array([depth_mm]))
+
+    def step_fingers(
+        self, depths_mm: Sequence[float] | np.ndarray, placements: Sequence[FingerPlacement]
+    ) -> ContactResult:
+        """Advance one step with N rigid fingertips, each at its own depth (position in).
+
+        Fingertip ``j`` imposes ``φ = d_j − g_j`` on the nodes of its footprint it touches;
+        the contact is unilateral per node and the fingertips interact through the
+        sample (docs/control.md, "Several fingertips: superposition"). With one
+        fingertip this is :meth:`step_indent`, to the last bit.
+
+        Parameters
+        ----------
+        depths_mm : sequence of float, length N
+            Depth of each fingertip's lowest point below the undeformed surface, mm.
+        placements : sequence of FingerPlacement, length N
+            The fingertips (checked once per set: on the face, footprints apart).
+
+        Raises
+        ------
+        InputError
+            No fingertip, one off the face or covering no grid node, two that overlap,
+            or a number of depths that differs from the number of fingertips.
+        """
+        fp = self._place(placements)
+        depths = np.array(depths_mm, dtype=float).reshape(-1)
+        if depths.size != len(fp):
+            raise InputError(f"{depths.size} fingertip depths given for {len(fp)} fingertips")
+        if not np.all(np.isfinite(depths)):
+            raise InputError(f"fingertip depths must be finite, got {depths.tolist()}")
+        if len(fp) == 1:
+            return self._indent(fp.gap, float(depths[0]), depths)
+        return self._indent(fp.gap, depths, depths)
+
+    def _indent(
+        self, gap: np.ndarray, level: float | np.ndarray, depths: np.ndarray
+    ) -> ContactResult:
+        """One position-in step on the current footprints; ``level`` feeds the corner check."""
+        plan = self._plan(level)
         one_step = self._contact_step if self._spectral else self._contact_step_field
         if plan is not None:
-            iterations = one_step(plan, gap, depth_mm)
+            iterations = one_step(plan, gap, depths)
             self._history = True
         else:
-            depth_last = self._inputs[-1] if self._inputs else depth_mm
+            last = np.asarray(self._inputs[-1] if self._inputs else depths, dtype=float)
+            # a float is the last step's one depth (or a traction's level, as before); an
+            # array of another length came from another set of fingertips
+            if last.ndim == 0:
+                depths_last = np.full(depths.shape, float(last))
+            else:
+                depths_last = last if last.shape == depths.shape else depths
             count = [0]
 
             def step(c: Coefficients, w: float) -> None:
-                depth = depth_mm if w == 1.0 else depth_last + w * (depth_mm - depth_last)
-                count[0] += one_step(c, gap, depth)
+                d = depths if w == 1.0 else depths_last + w * (depths - depths_last)
+                count[0] += one_step(c, gap, d)
 
             self._extrapolated(step, midpoint=self._history, unilateral=True)
             self._active = self.traction[self.grid.mask] > 0
             iterations = count[0]
-        self._remember(depth_mm)
+        self._remember(level)
         return ContactResult(self._active, iterations)
 
-    def _contact_step(self, c: Coefficients, gap: np.ndarray, depth_mm: float) -> int:
+    def _contact_step(self, c: Coefficients, gap: np.ndarray, depths: np.ndarray) -> int:
         """One step of the unilateral contact problem on the spectral state (compiled).
 
         Returns the active-set iterations. The kernel asks for the factor of a contact
@@ -918,8 +979,8 @@ class ViscoelasticPlant:
             fac_a, fac_b = st.factors(c[0])
             r = st.kernels.spectral_contact_step(
                 st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal,
-                kn.flags, layer, slot, kn.lw, trac, trac_prev, gap, depth_mm, self._reach,
-                self._reach_rows, self._s_yr, self._active, active, fac_a, fac_b, q,
+                kn.flags, layer, slot, kn.lw, trac, trac_prev, gap, depths, self._owner,
+                self._reach, self._reach_rows, self._s_yr, self._active, active, fac_a, fac_b, q,
                 st.work, have_free, resume,
             )  # fmt: skip
             if r >= 0:
@@ -931,20 +992,21 @@ class ViscoelasticPlant:
         self._spectral_done(c, q, active)
         return r
 
-    def _contact_step_field(self, c: Coefficients, gap: np.ndarray, depth_mm: float) -> int:
+    def _contact_step_field(self, c: Coefficients, gap: np.ndarray, depths: np.ndarray) -> int:
         """One step of the unilateral contact problem on the field state.
 
         Returns the active-set iterations.
         """
         grid = self.grid
-        target = depth_mm - gap
+        depth_at = depths[self._owner]  # each node's fingertip's depth
+        target = depth_at - gap
         k = self._step_constants(c)
         kappa = k[0]
         src, layer_history = self._source_and_history(k, None)
         token, free_face_2d = self._state.prepare(c, src)  # type: ignore[union-attr]
         free_face = free_face_2d.ravel() if self._full_mask else free_face_2d[grid.mask]
         # target is −inf where the tip cannot reach, so "face < limit" is False there
-        limit = target - 1e-12 * max(1.0, abs(depth_mm))
+        limit = target - 1e-12 * np.maximum(1.0, np.abs(depth_at))
         active = (free_face < limit) | (self._active & self._reach_cache)
         iterations = 0
         q_field = None
@@ -991,10 +1053,93 @@ class ViscoelasticPlant:
         g = template.gap(self._face_y - centre_yz[0], self._face_z - centre_yz[1])
         gap = np.ascontiguousarray(g[self.grid.mask], dtype=float)
         self._gap_cache = (template, centre_yz, gap)
+        self._fingers_cache = None
+        self._owner = self._one_owner
+        self._n_fingers = 1
+        self._use_reach(gap)
+        return gap
+
+    def _place(self, placements: Sequence[FingerPlacement]) -> Footprints:
+        """The footprints of ``placements`` (checked once per set), made the current ones."""
+        key = tuple(placements)
+        cache = self._fingers_cache
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        fp = self._known_fingers.get(key)
+        if fp is None:
+            fp = Footprints(self.grid, key)
+            if len(self._known_fingers) >= 8:
+                self._known_fingers.pop(next(iter(self._known_fingers)))
+            self._known_fingers[key] = fp
+        self._fingers_cache = (key, fp)
+        self._gap_cache = None
+        self._owner = fp.owner
+        self._n_fingers = len(fp)
+        self._use_reach(fp.gap)
+        return fp
+
+    def _use_reach(self, gap: np.ndarray) -> None:
+        """The reach of a new gap: the nodes a tip can touch, their rows, the void factors."""
         self._reach_cache = np.isfinite(gap)
         self._reach = np.flatnonzero(self._reach_cache).astype(np.int64)
         self._reach_rows = np.unique(self._reach // self.grid.nz).astype(np.int64)
         if isinstance(self._state, _SpectralState):
             self._s_yr = np.ascontiguousarray(self._state.basis.s_y[self._reach_rows])
             self._state.new_reach()
-        return gap
+
+    # -- several fingertips ------------------------------------------------------------
+    def _per_finger(self, values: np.ndarray) -> np.ndarray:
+        """``Σ`` of a per-node array (mask order) over each current fingertip's nodes."""
+        out = np.zeros(self._n_fingers)
+        for j in range(self._n_fingers):
+            out[j] = values[self._reach_cache & (self._owner == j)].sum()
+        return out
+
+    def finger_forces(self) -> np.ndarray:
+        """Each fingertip's resultant contact force after the last step, ``(N,)``, N.
+
+        The fingertips are those of the last :meth:`step_fingers` (one after
+        :meth:`step_indent`).
+        """
+        return self._per_finger(self.traction[self.grid.mask]) * self.grid.cell_area
+
+    def finger_contact_areas(self) -> np.ndarray:
+        """Each fingertip's contact area after the last step, ``(N,)``, mm²."""
+        return self._per_finger(self._active.astype(float)) * self.grid.cell_area
+
+    def finger_contact_masks(self) -> np.ndarray:
+        """Each fingertip's contact nodes after the last step, ``(N, ny, nz)``."""
+        out = np.zeros((self._n_fingers, *self.grid.mask.shape), dtype=bool)
+        for j in range(self._n_fingers):
+            out[j][self.grid.mask] = self._active & self._reach_cache & (self._owner == j)
+        return out
+
+    def step_finger_forces(
+        self, forces_n: Sequence[float] | np.ndarray, patches: np.ndarray
+    ) -> None:
+        """Force in with N fingertips: fingertip ``j`` presses ``forces_n[j] · patches[j]``.
+
+        The force-in path (:meth:`step_traction`) with one prescribed pressure patch per
+        fingertip; the face traction is their sum, so the response is exactly the sum
+        of the fingertips' own (the plant is linear under a prescribed traction).
+
+        Parameters
+        ----------
+        forces_n : sequence of float, length N
+            Each fingertip's resultant, N (negative values press nothing: clipped at 0).
+        patches : ndarray, shape (N, ny, nz)
+            Each fingertip's traction per newton, 1/mm² (``Σ patch · cell_area = 1``).
+        """
+        f = np.asarray(forces_n, dtype=float).reshape(-1)
+        p = np.asarray(patches, dtype=float)
+        if p.ndim != 3 or p.shape[0] != f.size or p.shape[1:] != self.grid.mask.shape:
+            raise InputError(
+                f"{f.size} fingertip forces need patches of shape "
+                f"({f.size}, {self.grid.ny}, {self.grid.nz}), got {p.shape}"
+            )
+        if not np.all(np.isfinite(f)):
+            raise InputError(f"fingertip forces must be finite, got {f.tolist()}")
+        traction = max(f[0], 0.0) * p[0]
+        for j in range(1, f.size):
+            traction = traction + max(f[j], 0.0) * p[j]
+        self.step_traction(traction)
