@@ -115,3 +115,64 @@ def test_resultant_a2_lets_the_loop_gain_fall_below_one_before_the_frame_rate(ra
         high = _loop_gain(nyquist, a1, maxwell, gains, k_relaxed, gamma, ratio)
         assert high == pytest.approx(LAMBDA_REF_PER_S * gamma / ratio / gains.lambda2, rel=0.05)
         assert high > 1
+
+
+# -- several fingertips (issue 15): the coupled quasi-static plan -------------------------
+
+
+def _two_spheres(spacing_mm: float):
+    from catchctl.model.fingers import FingerPlacement
+
+    s = spacing_mm / 2
+    return [FingerPlacement(SphereTip(), -s, 0.0), FingerPlacement(SphereTip(), s, 0.0)]
+
+
+@pytest.mark.parametrize("name", ["nano-foam", "silicone-40a"])
+def test_multi_finger_plan_reproduces_the_targets_on_the_relaxed_plant(name):
+    """Touching (26 mm) to far apart (80 mm), 5/5 N and 3/7 N: within 1 % on a plant
+    the planner never saw (backward Euler held at the planned depths until relaxed)."""
+    from catchctl.control.multi_planner import MultiFingerPlanner
+    from catchctl.materials import load_catalogue
+    from catchctl.model.grid import rectangle_grid
+
+    m = load_catalogue().get(name)
+    grid = rectangle_grid(m.sample.thickness_mm, 120.0, 40.0, 12, 59, 19)
+    gains = []
+    for spacing in (26.0, 40.0, 80.0):
+        tips = _two_spheres(spacing)
+        planner = MultiFingerPlanner(grid, m.theta, tips, m.limits.max_depth_mm, m.contact_layer_mm)
+        for targets in ([5.0, 5.0], [3.0, 7.0]):
+            plan = planner.plan(targets)
+            held = ViscoelasticPlant(grid, m.theta, 0.5, "backward-euler", m.contact_layer_mm)
+            for _ in range(60):  # 30 s: many relaxation times of the layer
+                held.step_fingers(plan.depths_mm, tips)
+            assert held.finger_forces() == pytest.approx(targets, rel=0.01)
+            assert plan.achieved_n == pytest.approx(targets, rel=1e-5)
+            k = plan.stiffness_n_per_mm
+            assert k[0, 1] < 0 and k[1, 0] < 0 and np.all(np.diag(k) > 0)
+            # beside a pressing neighbour each fingertip must go deeper than alone
+            assert np.all(plan.depths_mm >= plan.alone_depths_mm)
+            gains.append(float(np.max(plan.depths_mm / plan.alone_depths_mm - 1)))
+    # the extra depth the neighbour costs shrinks with spacing (per target pair)
+    assert gains[0] > gains[2] > gains[4] and gains[1] > gains[3] > gains[5]
+    assert gains[0] > 0.005 and gains[4] < 1e-3  # measured 2.9 % and 0.9 % touching
+
+
+def test_multi_finger_plan_is_refused_in_one_line():
+    from catchctl.control.multi_planner import MultiFingerPlanner
+    from catchctl.materials import load_catalogue
+
+    m = load_catalogue().get("nano-foam")
+    grid = m.sample.grid()
+    planner = MultiFingerPlanner(
+        grid, m.theta, _two_spheres(26.0), m.limits.max_depth_mm, m.contact_layer_mm
+    )
+    for targets, words in (([5.0], "1 target forces given for 2"), ([5.0, -1.0], ">= 0 N")):
+        with pytest.raises(InputError, match=words):
+            planner.plan(targets)
+    with pytest.raises(InputError, match="cannot reach 1e\\+06 N"):
+        planner.plan([5.0, 1e6])
+    with pytest.raises(InputError, match="overlap"):
+        MultiFingerPlanner(grid, m.theta, _two_spheres(20.0), 20.0, m.contact_layer_mm)
+    lifted = planner.plan([0.0, 5.0])
+    assert lifted.depths_mm[0] == 0.0 and lifted.achieved_n[1] == pytest.approx(5.0, rel=1e-5)
