@@ -155,7 +155,8 @@ def test_multi_finger_plan_reproduces_the_targets_on_the_relaxed_plant(name):
             gains.append(float(np.max(plan.depths_mm / plan.alone_depths_mm - 1)))
     # the extra depth the neighbour costs shrinks with spacing (per target pair)
     assert gains[0] > gains[2] > gains[4] and gains[1] > gains[3] > gains[5]
-    assert gains[0] > 0.005 and gains[4] < 1e-3  # measured 2.9 % and 0.9 % touching
+    # measured at 26 mm: 2.1 % (foam), 0.94 % (silicone-40a); at 80 mm 1.1e-4, 2.1e-5
+    assert gains[0] > 0.005 and gains[4] < 1e-3
 
 
 def test_multi_finger_plan_is_refused_in_one_line():

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,11 +25,22 @@ from catchctl.model.grid import Grid
 from catchctl.model.material import Theta
 from catchctl.model.plant import ViscoelasticPlant
 
-__all__ = ["MultiFingerPlan", "MultiFingerPlanner"]
+__all__ = ["MultiFingerPlan", "MultiFingerPlanner", "QuasiStaticState"]
 
 _TOLERANCE = 1e-6  # relative force error at which a plan is done
 _MAX_NEWTON = 30
 _FD_STEP = 1e-6  # relative depth step of the finite-difference stiffness
+
+
+class QuasiStaticState(NamedTuple):
+    """Fingertips at given depths on the quasi-static plant."""
+
+    forces_n: np.ndarray
+    """Each fingertip's resultant, ``(N,)``, N."""
+    contact_areas_mm2: np.ndarray
+    """Each fingertip's contact area, ``(N,)``, mm²."""
+    field: np.ndarray
+    """The deformation φ, ``grid.shape``, mm."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +124,12 @@ class MultiFingerPlanner:
         """Each fingertip's quasi-static force with all of them at ``depths_mm``, N."""
         self._static.step_fingers(depths_mm, self.placements)
         return self._static.finger_forces()
+
+    def state(self, depths_mm: Sequence[float] | np.ndarray) -> QuasiStaticState:
+        """The quasi-static state with the fingertips at ``depths_mm``."""
+        forces = self.forces(depths_mm)
+        st = self._static
+        return QuasiStaticState(forces, st.finger_contact_areas(), st.phi.copy())
 
     def alone_force(self, j: int, depth_mm: float) -> float:
         """Fingertip ``j``'s quasi-static force at ``depth_mm`` with the others lifted, N."""

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -74,9 +73,9 @@ _MAX_ACTIVE_SET_ITERATIONS = 100
 _CORNER = 0.5  # a change of the input's slope by more than this fraction restarts BDF2
 
 
-@dataclass(frozen=True)
-class ContactResult:
-    """Outcome of one position-in step.
+class ContactResult(NamedTuple):
+    """Outcome of one position-in step (a named tuple: built every step, it is the
+    cheapest record Python has).
 
     Attributes
     ----------
@@ -517,6 +516,7 @@ class ViscoelasticPlant:
         self._gap_cache: tuple[Template, tuple[float, float], np.ndarray] | None = None
         self._fingers_cache: tuple[tuple[FingerPlacement, ...], Footprints] | None = None
         self._one_owner = np.zeros(grid.n_face, dtype=np.int64)
+        self._one_depth = np.zeros(1)
         self._owner = self._one_owner
         self._n_fingers = 1
         self._known_fingers: dict[tuple[FingerPlacement, ...], Footprints] = {}
@@ -896,7 +896,11 @@ class ViscoelasticPlant:
         """
         depth_mm = float(depth_mm)
         gap = self._gap(template, centre_yz)
-        return self._indent(gap, depth_mm, np.array([depth_mm]))
+        # the one tip's depth in a kept array: a new one every step costs more than a
+        # tenth of a microsecond the step does not otherwise spend
+        depths = self._one_depth
+        depths[0] = depth_mm
+        return self._indent(gap, depth_mm, depths)
 
     def step_fingers(
         self, depths_mm: Sequence[float] | np.ndarray, placements: Sequence[FingerPlacement]
