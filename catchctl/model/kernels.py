@@ -266,6 +266,7 @@ def _factor_matches(fac: np.ndarray, on: np.ndarray, k: int) -> bool:
     return True
 
 
+# One function (77 lines): most is the docstring of its 28 arguments; the body (25) is split below.
 @_jit
 def spectral_contact_step(
     state: np.ndarray, now: int, inv: np.ndarray, dvec: np.ndarray, fops: np.ndarray,
