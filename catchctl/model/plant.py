@@ -517,6 +517,7 @@ class ViscoelasticPlant:
         self._fingers_cache: tuple[tuple[FingerPlacement, ...], Footprints] | None = None
         self._one_owner = np.zeros(grid.n_face, dtype=np.int64)
         self._one_depth = np.zeros(1)
+        self._face_shape = grid.mask.shape
         self._owner = self._one_owner
         self._n_fingers = 1
         self._known_fingers: dict[tuple[FingerPlacement, ...], Footprints] = {}
@@ -801,24 +802,20 @@ class ViscoelasticPlant:
             kn = self._kernels[c] = _Kernel(inv, fops, scal, flags, lw)
         return kn
 
-    def _layer_args(self) -> tuple[np.ndarray, int]:
+    def _kernel_inputs(self) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+        """The layer's ring and slot, and the last two tractions (flat) for the traction
+        reading's history; each reading gets stand-ins for what it does not have (one
+        call: this runs every step)."""
         if self._layer is None:
-            return self._no_layer, 0
-        return self._layer.flat, self._layer.slot
-
-    def _history_tractions(self) -> tuple[np.ndarray, np.ndarray]:
-        """The last two tractions, flat, for the traction reading's history (the layer's
-        history is its own, so it gets stand-ins)."""
-        if self._layer is not None:
-            return self._zero_flat, self._zero_flat
-        return self.traction.reshape(-1), self._traction_prev.reshape(-1)
+            return self._no_layer, 0, self.traction.reshape(-1), self._traction_prev.reshape(-1)
+        return self._layer.flat, self._layer.slot, self._zero_flat, self._zero_flat
 
     def _spectral_done(self, c: Coefficients, q: np.ndarray, active: np.ndarray) -> None:
         """Book a step the compiled kernel took: its traction ``q`` (flat) and contact."""
         self._state.commit(c)  # type: ignore[arg-type]
         if self._layer is not None:
             self._layer.flip()
-        self._traction_prev, self.traction = self.traction, q.reshape(self.grid.mask.shape)
+        self._traction_prev, self.traction = self.traction, q.reshape(self._face_shape)
         self._active = active
         self._steps += 1
 
@@ -859,10 +856,9 @@ class ViscoelasticPlant:
         st = self._state
         assert isinstance(st, _SpectralState)
         kn = self._kernel(c)
-        layer, slot = self._layer_args()
+        layer, slot, trac, trac_prev = self._kernel_inputs()
         flat = q.reshape(-1)
         active = np.empty(flat.size, dtype=bool)
-        trac, trac_prev = self._history_tractions()
         level = st.kernels.spectral_source_step(
             st._ring, st._now, kn.inv, st.dvec, kn.fops, st.s_y, st.s_z, kn.scal, kn.flags,
             layer, slot, kn.lw, trac, trac_prev, flat, active, st.work, st.free_for == c,
@@ -973,11 +969,10 @@ class ViscoelasticPlant:
         st = self._state
         assert isinstance(st, _SpectralState)
         kn = self._kernel(c)
-        layer, slot = self._layer_args()
+        layer, slot, trac, trac_prev = self._kernel_inputs()
         active = np.empty(self._active.size, dtype=bool)
         q = np.empty(active.size)
         have_free = st.free_for == c
-        trac, trac_prev = self._history_tractions()
         resume = 0
         while True:
             fac_a, fac_b = st.factors(c[0])
