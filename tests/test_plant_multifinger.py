@@ -211,3 +211,19 @@ def test_placements_are_refused_in_one_line():
         plant.step_fingers([1.0, 1.0], [cyl])
     with pytest.raises(InputError, match="covers no node"):
         plant.step_fingers([1.0], [FingerPlacement(FlatTip(0.1), 1.0, 1.0)])
+
+
+def test_switching_between_one_and_several_fingertips_keeps_stepping():
+    """Single, joint, force-in and single again on one plant (the corner check's history
+    mixes one depth, several and a traction's level)."""
+    plant = _plant(GRID)
+    tips = [FingerPlacement(SphereTip(), -13.0, 0.0), FingerPlacement(SphereTip(), 13.0, 0.0)]
+    three = [*tips, FingerPlacement(FlatTip(3.0), 0.0, 12.0)]
+    for k in range(1, 41):
+        d = 0.02 * k
+        plant.step_indent(d, SphereTip())
+        plant.step_fingers([d, 0.5 * d], tips)
+        plant.step_fingers([d, d, d], three)
+        plant.step_traction(0.001)
+        plant.step_fingers([d], tips[:1])
+    assert np.all(np.isfinite(plant.phi)) and plant.finger_forces()[0] > 0

@@ -699,7 +699,7 @@ class ViscoelasticPlant:
         return src, hist[1]
 
     # -- stepping --------------------------------------------------------------------
-    def _plan(self, level: float | np.ndarray, corners: bool = True) -> Coefficients | None:
+    def _plan(self, level: float, corners: bool = True) -> Coefficients | None:
         """The coefficients of this step, or None for a self-starting (extrapolated) step.
 
         A corner is where the input's slope jumps: its second difference is more than
@@ -715,15 +715,25 @@ class ViscoelasticPlant:
             slope_now, slope_before = level - x[-1], x[-1] - x[-2]
             bend = slope_now - slope_before
             bend_before = slope_before - (x[-2] - x[-3]) if len(x) >= 3 else 0.0
-            if isinstance(bend, np.ndarray):
-                # several fingertips: a corner of any one's program restarts the step
-                size = np.maximum(np.abs(slope_now), np.abs(slope_before))
-                sharp = np.abs(bend) > 4.0 * np.abs(bend_before)
-                if np.any((np.abs(bend) > _CORNER * size) & sharp):
-                    return None
-            elif abs(bend) > _CORNER * max(abs(slope_now), abs(slope_before)) and abs(
+            if abs(bend) > _CORNER * max(abs(slope_now), abs(slope_before)) and abs(
                 bend
             ) > 4.0 * abs(bend_before):
+                return None
+        return _BDF2
+
+    def _plan_many(self, levels: np.ndarray) -> Coefficients | None:
+        """:meth:`_plan` of several fingertips' depths: a corner of any one restarts."""
+        if self.scheme != "bdf2" or not self._history:
+            return self._plan(0.0, corners=False)
+        if any(np.shape(v) not in ((), levels.shape) for v in self._inputs):
+            return None  # another set of fingertips: its depths are no history for these
+        x = [np.broadcast_to(np.asarray(v, dtype=float), levels.shape) for v in self._inputs]
+        if len(x) >= 2:
+            slope_now, slope_before = levels - x[-1], x[-1] - x[-2]
+            bend = np.abs(slope_now - slope_before)
+            bend_before = np.abs(slope_before - (x[-2] - x[-3])) if len(x) >= 3 else 0.0
+            size = np.maximum(np.abs(slope_now), np.abs(slope_before))
+            if np.any((bend > _CORNER * size) & (bend > 4.0 * bend_before)):
                 return None
         return _BDF2
 
@@ -896,7 +906,7 @@ class ViscoelasticPlant:
         # tenth of a microsecond the step does not otherwise spend
         depths = self._one_depth
         depths[0] = depth_mm
-        return self._indent(gap, depth_mm, depths)
+        return self._indent(gap, depth_mm, depths, self._plan(depth_mm))
 
     def step_fingers(
         self, depths_mm: Sequence[float] | np.ndarray, placements: Sequence[FingerPlacement]
@@ -928,14 +938,19 @@ class ViscoelasticPlant:
         if not np.all(np.isfinite(depths)):
             raise InputError(f"fingertip depths must be finite, got {depths.tolist()}")
         if len(fp) == 1:
-            return self._indent(fp.gap, float(depths[0]), depths)
-        return self._indent(fp.gap, depths, depths)
+            level = float(depths[0])
+            return self._indent(fp.gap, level, depths, self._plan(level))
+        return self._indent(fp.gap, depths, depths, self._plan_many(depths))
 
     def _indent(
-        self, gap: np.ndarray, level: float | np.ndarray, depths: np.ndarray
+        self,
+        gap: np.ndarray,
+        level: float | np.ndarray,
+        depths: np.ndarray,
+        plan: Coefficients | None,
     ) -> ContactResult:
-        """One position-in step on the current footprints; ``level`` feeds the corner check."""
-        plan = self._plan(level)
+        """One position-in step on the current footprints with the coefficients ``plan``
+        (None: self-starting); ``level`` is remembered for the next corner check."""
         one_step = self._contact_step if self._spectral else self._contact_step_field
         if plan is not None:
             iterations = one_step(plan, gap, depths)
@@ -1052,6 +1067,9 @@ class ViscoelasticPlant:
         g = template.gap(self._face_y - centre_yz[0], self._face_z - centre_yz[1])
         gap = np.ascontiguousarray(g[self.grid.mask], dtype=float)
         self._gap_cache = (template, centre_yz, gap)
+        if self._n_fingers > 1:
+            # several fingertips' depths are no history for one tip's corner check
+            self._inputs = [v for v in self._inputs if np.ndim(v) == 0]
         self._fingers_cache = None
         self._owner = self._one_owner
         self._n_fingers = 1
