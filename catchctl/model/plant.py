@@ -1067,12 +1067,9 @@ class ViscoelasticPlant:
         g = template.gap(self._face_y - centre_yz[0], self._face_z - centre_yz[1])
         gap = np.ascontiguousarray(g[self.grid.mask], dtype=float)
         self._gap_cache = (template, centre_yz, gap)
-        if self._n_fingers > 1:
-            # several fingertips' depths are no history for one tip's corner check
-            self._inputs = [v for v in self._inputs if np.ndim(v) == 0]
         self._fingers_cache = None
         self._owner = self._one_owner
-        self._n_fingers = 1
+        self._one_tip_from_now()
         self._use_reach(gap)
         return gap
 
@@ -1091,9 +1088,18 @@ class ViscoelasticPlant:
         self._fingers_cache = (key, fp)
         self._gap_cache = None
         self._owner = fp.owner
+        if len(fp) == 1:
+            self._one_tip_from_now()
         self._n_fingers = len(fp)
         self._use_reach(fp.gap)
         return fp
+
+    def _one_tip_from_now(self) -> None:
+        """One fingertip from this step on: several fingertips' depths are no history for
+        its corner check (:meth:`_plan` reads floats only)."""
+        if self._n_fingers > 1:
+            self._inputs = [v for v in self._inputs if np.ndim(v) == 0]
+        self._n_fingers = 1
 
     def _use_reach(self, gap: np.ndarray) -> None:
         """The reach of a new gap: the nodes a tip can touch, their rows, the void factors."""
