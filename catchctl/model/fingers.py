@@ -185,10 +185,3 @@ class Footprints:
 
     def __len__(self) -> int:
         return len(self.placements)
-
-    def sums(self, values: np.ndarray) -> np.ndarray:
-        """``Σ`` of a per-node array (mask order) over each fingertip's nodes, ``(N,)``."""
-        out = np.zeros(len(self.placements))
-        for j in range(len(self.placements)):
-            out[j] = values[self.reach & (self.owner == j)].sum()
-        return out
