@@ -23,6 +23,12 @@ from catchctl.core.options import Key, option
 from catchctl.errors import InputError, OutputError
 from catchctl.runtime.checks import SEED_MAX, check_float
 from catchctl.runtime.config_checks import check_ranges
+from catchctl.runtime.live_options import (
+    check_live,
+    live_address_option,
+    live_allow_remote_option,
+    live_option,
+)
 from catchctl.runtime.outputs import check_output_dir
 
 __all__ = [
@@ -275,6 +281,9 @@ class CalibrateConfig:
     material_files: tuple[Path, ...] = option(
         (), cli="--material-file", help="Extra material TOML file(s).", metavar="FILE"
     )
+    live: bool = live_option()
+    live_address: str | None = live_address_option()
+    live_allow_remote: bool = live_allow_remote_option()
     quantum_n: float = 0.01
     filter_rate: float = FILTER_RATE_PER_S
     block_s: float = BLOCK_S
@@ -311,8 +320,10 @@ def check_calibrate_config(cfg: CalibrateConfig) -> None:
 
 
 def check_calibrate_outputs(cfg: CalibrateConfig, cal_path: Path) -> None:
-    """Can the results folder and the calibration file be written? Before anything runs."""
+    """Can the results folder and the calibration file be written, and the live server
+    listen? Before anything runs."""
     check_output_dir(cfg.out)
     if cal_path.is_dir():
         raise OutputError(f"--calibration-file {cal_path}: is a folder, not a file")
     check_output_dir(cal_path.parent, option="--calibration-file")
+    check_live(cfg)

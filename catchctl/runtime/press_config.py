@@ -23,6 +23,12 @@ from catchctl.core.options import Key, option
 from catchctl.errors import InputError
 from catchctl.runtime.checks import SEED_MAX
 from catchctl.runtime.config_checks import check_ranges
+from catchctl.runtime.live_options import (
+    check_live,
+    live_address_option,
+    live_allow_remote_option,
+    live_option,
+)
 from catchctl.runtime.outputs import check_output_dir, check_run_id
 from catchctl.sensing.presets import DEFAULT_FINGERTIP, load_fingertip
 
@@ -226,6 +232,11 @@ class PressConfig:
         help="Extra material TOML file(s); their materials join the library.",
         metavar="FILE",
     )
+    live: bool = live_option()
+    """Publish the run on a Foxglove WebSocket server (:mod:`catchctl.recording.live`)."""
+    live_address: str | None = live_address_option()
+    """Where the live server listens, ``HOST:PORT``; None: the default (implies live)."""
+    live_allow_remote: bool = live_allow_remote_option()
     theta_override: Theta | None = None
     progress: bool = False
     command_line: tuple[str, ...] = ()
@@ -238,7 +249,8 @@ def check_press_config(cfg: PressConfig) -> FingertipParams:
     """The checks of a press that need no material and no numerics, in press's order.
 
     The number options' ranges, the run id, the output folder (probed, nothing left
-    behind), then the fingertip preset (with ``--noise-n`` applied).
+    behind), the live server's address (loopback unless allowed, port free), then the
+    fingertip preset (with ``--noise-n`` applied).
 
     Parameters
     ----------
@@ -259,5 +271,6 @@ def check_press_config(cfg: PressConfig) -> FingertipParams:
     if cfg.run_id is not None:
         check_run_id(cfg.run_id)
     check_output_dir(cfg.out)
+    check_live(cfg)
     tip = load_fingertip(cfg.fingertip)
     return tip if cfg.noise_n is None else tip.with_noise(cfg.noise_n)

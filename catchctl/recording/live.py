@@ -1,0 +1,176 @@
+"""Publish a run live: a Foxglove WebSocket server fed by the run's recorder.
+
+:class:`LiveServer` is a message sink: :class:`~catchctl.recording.writer.RunRecorder`
+hands it every message it writes to the MCAP log, already CDR-encoded, through
+:meth:`LiveServer.publish`. The server therefore carries exactly the log's topics, schema
+names, schema texts (``ros2msg``, the concatenated definitions of
+:func:`~catchctl.recording.schemas.message_definition`), message encoding (``cdr``),
+log times and bytes, at the log's rates; a layout made for a recorded run (``catchctl
+layout``) opens a live one alike.
+
+The server is the ``foxglove-sdk`` package's (the Foxglove WebSocket protocol's own
+implementation, in Rust). Its ``log`` call copies the bytes into a per-client queue
+served by the SDK's own threads and returns at once: the 1 kHz loop never waits for a
+client. A client that reads too slowly has the oldest data messages of its queue dropped
+(at most :data:`LIVE_BACKLOG` messages are held per client), so a stalled client costs a
+bounded amount of memory and no loop time. The field channel, the largest message, is
+the one whose frames are dropped first in practice; the log is unaffected.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import TracebackType
+from typing import Any
+
+from catchctl.errors import InputError
+from catchctl.recording import schemas
+from catchctl.recording.live_address import LiveAddress
+
+__all__ = ["LIVE_BACKLOG", "LiveServer", "live_server"]
+
+LIVE_BACKLOG = 1024
+"""Data messages queued per client before the oldest are dropped: at a 60 Hz frame
+rate with ~10 messages per frame, about 1.7 s of a press."""
+
+
+class LiveServer:
+    """A Foxglove WebSocket server publishing one run; a context manager.
+
+    Parameters
+    ----------
+    address : LiveAddress
+        Where to listen (checked by
+        :func:`~catchctl.recording.live_address.check_live_address`); port 0 picks a
+        free one (:attr:`port` tells which).
+    name : str
+        The server name clients show.
+    topics : mapping, optional
+        Topic → message type advertised at once (default :data:`schemas.TOPICS`), so that
+        a client connected before the run starts is subscribed to its first message.
+        Other topics are advertised when first published.
+    backlog : int
+        Messages queued per client before the oldest are dropped.
+
+    Raises
+    ------
+    InputError
+        The server cannot listen at ``address`` (e.g. the port was taken after the check).
+    """
+
+    def __init__(
+        self,
+        address: LiveAddress,
+        *,
+        name: str = "catchctl",
+        topics: dict[str, str] | None = None,
+        backlog: int = LIVE_BACKLOG,
+    ) -> None:
+        import foxglove  # imported with a live run only: the CLI's start stays fast
+
+        self._foxglove = foxglove
+        self._context = foxglove.Context()
+        try:
+            self._server = foxglove.start_server(
+                name=name,
+                host=address.host,
+                port=address.port,
+                context=self._context,
+                message_backlog_size=backlog,
+            )
+        except Exception as err:  # the SDK raises its own error type for a failed bind
+            raise InputError(f"--live-address {address}: cannot listen there ({err})") from None
+        self.address = LiveAddress(address.host, self._server.port)
+        self._channels: dict[str, Any] = {}
+        self._stopped = False
+        for topic, typename in (schemas.TOPICS if topics is None else topics).items():
+            self._channel(topic, typename, schemas.message_definition(typename))
+
+    @property
+    def port(self) -> int:
+        """The TCP port the server listens on."""
+        return self.address.port
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        """The topics advertised so far."""
+        return tuple(self._channels)
+
+    def _channel(self, topic: str, schema_name: str, schema_text: str) -> Any:
+        schema = self._foxglove.Schema(
+            name=schema_name, encoding=schemas.SCHEMA_ENCODING, data=schema_text.encode()
+        )
+        channel = self._foxglove.Channel(
+            topic, schema=schema, message_encoding=schemas.MESSAGE_ENCODING, context=self._context
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def publish(
+        self, topic: str, schema_name: str, schema_text: str, log_time_ns: int, data: bytes
+    ) -> None:
+        """Send one CDR-encoded message to every subscribed client; never blocks.
+
+        Parameters
+        ----------
+        topic : str
+            The log's topic.
+        schema_name, schema_text : str
+            Its ``ros2msg`` schema (used when the topic is first published).
+        log_time_ns : int
+            The message's log time, ns since the Unix epoch (the log's).
+        data : bytes
+            The CDR message, byte for byte the log's.
+        """
+        if self._stopped:
+            return
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, schema_name, schema_text)
+        channel.log(bytes(data), log_time=log_time_ns)
+
+    def stop(self) -> None:
+        """Unadvertise the channels and stop the server; a second call does nothing."""
+        if self._stopped:
+            return
+        self._stopped = True
+        for channel in self._channels.values():
+            channel.close()
+        self._server.stop()
+
+    def __enter__(self) -> LiveServer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+
+@contextmanager
+def live_server(
+    address: LiveAddress | None, name: str, *, announce: bool = False
+) -> Iterator[LiveServer | None]:
+    """A :class:`LiveServer` at ``address`` for the block, stopped after it; None: no server.
+
+    ``announce`` prints the URL to open in Foxglove on stderr, one line.
+    """
+    if address is None:
+        yield None
+        return
+    server = LiveServer(address, name=name)
+    try:
+        if announce:
+            print(
+                f"catchctl: live at {server.address.url} (Foxglove: Open connection)",
+                file=sys.stderr,
+                flush=True,
+            )
+        yield server
+    finally:
+        server.stop()
