@@ -198,10 +198,13 @@ def _register_commands() -> None:
     from catchctl.commands.batch import batch_cmd
     from catchctl.commands.calibrate import EXAMPLES as CALIBRATE
     from catchctl.commands.calibrate import calibrate_cmd
+    from catchctl.commands.layout import EXAMPLES as LAYOUT
+    from catchctl.commands.layout import layout_cmd
 
     app.command("calibrate", **command_kwargs(*CALIBRATE))(calibrate_cmd)
     app.command("analyze", **command_kwargs(*ANALYZE))(analyze_cmd)
     app.command("batch", **command_kwargs(*BATCH))(batch_cmd)
+    app.command("layout", **command_kwargs(*LAYOUT))(layout_cmd)
 
 
 _register_commands()
