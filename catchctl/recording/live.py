@@ -72,6 +72,15 @@ class LiveServer:
 
         self._foxglove = foxglove
         self._context = foxglove.Context()
+        self._channels: dict[str, Any] = {}
+        self._stopped = False
+        self.error: str | None = None
+        """Why publishing stopped early (the run and its log go on), or None."""
+        # the channels exist before the server does: a client that connects at once is
+        # told of all of them in one advertisement (the SDK refused subscriptions to a
+        # channel added while a client was connecting)
+        for topic, typename in (schemas.TOPICS if topics is None else topics).items():
+            self._channel(topic, typename, schemas.message_definition(typename))
         try:
             self._server = foxglove.start_server(
                 name=name,
@@ -81,12 +90,9 @@ class LiveServer:
                 message_backlog_size=backlog,
             )
         except Exception as err:  # the SDK raises its own error type for a failed bind
+            self._close_channels()
             raise InputError(f"--live-address {address}: cannot listen there ({err})") from None
         self.address = LiveAddress(address.host, self._server.port)
-        self._channels: dict[str, Any] = {}
-        self._stopped = False
-        for topic, typename in (schemas.TOPICS if topics is None else topics).items():
-            self._channel(topic, typename, schemas.message_definition(typename))
 
     @property
     def port(self) -> int:
@@ -124,21 +130,27 @@ class LiveServer:
         data : bytes
             The CDR message, byte for byte the log's.
         """
-        if self._stopped:
+        if self._stopped or self.error is not None:
             return
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channel(topic, schema_name, schema_text)
-        channel.log(bytes(data), log_time=log_time_ns)
+        try:
+            channel = self._channels.get(topic)
+            if channel is None:
+                channel = self._channel(topic, schema_name, schema_text)
+            channel.log(bytes(data), log_time=log_time_ns)
+        except Exception as err:  # a failed live view never stops the run or its log
+            self.error = f"{type(err).__name__}: {err}"
 
     def stop(self) -> None:
         """Unadvertise the channels and stop the server; a second call does nothing."""
         if self._stopped:
             return
         self._stopped = True
+        self._close_channels()
+        self._server.stop()
+
+    def _close_channels(self) -> None:
         for channel in self._channels.values():
             channel.close()
-        self._server.stop()
 
     def __enter__(self) -> LiveServer:
         return self
@@ -174,3 +186,5 @@ def live_server(
         yield server
     finally:
         server.stop()
+        if announce and server.error is not None:
+            print(f"catchctl: live: publishing stopped early ({server.error})", file=sys.stderr)

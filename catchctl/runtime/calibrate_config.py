@@ -94,6 +94,10 @@ class CalibrateConfig:
         Draw ``report.png``.
     material_files : tuple of Path
         Extra material files.
+    live, live_address, live_allow_remote : bool, str or None, bool
+        Publish the runs on a Foxglove WebSocket server (``--live``), where
+        (``HOST:PORT``, None: the default; implies live), and whether a non-loopback
+        address is allowed (:mod:`catchctl.runtime.live_options`).
     filter_rate : float
         The regressor filter's pole ``L′``, 1/s.
     block_s : float
