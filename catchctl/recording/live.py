@@ -9,17 +9,23 @@ log times and bytes, at the log's rates; a layout made for a recorded run (``cat
 layout``) opens a live one alike.
 
 The server is the ``foxglove-sdk`` package's (the Foxglove WebSocket protocol's own
-implementation, in Rust). Its ``log`` call copies the bytes into a per-client queue
-served by the SDK's own threads and returns at once: the 1 kHz loop never waits for a
-client. A client that reads too slowly has the oldest data messages of its queue dropped
-(at most :data:`LIVE_BACKLOG` messages are held per client), so a stalled client costs a
-bounded amount of memory and no loop time. The field channel, the largest message, is
-the one whose frames are dropped first in practice; the log is unaffected.
+implementation, in Rust). The loop never calls it: :meth:`LiveServer.publish` appends the
+message to a bounded queue (:data:`LIVE_QUEUE`) and returns; a hand-off thread passes the
+queue to the SDK every :data:`LIVE_HANDOFF_S` (the SDK's ``log`` releases the
+interpreter lock, so this runs beside the loop), and the SDK's own threads send. Handing
+each message to the SDK from the loop itself cost the loop 15–20 µs per message with a
+client subscribed (measured on a loaded 2-core machine, ``bench/bench_live.py``). A
+client that reads too slowly has the oldest data messages of its SDK queue dropped (at
+most :data:`LIVE_BACKLOG` held per client), so a stalled client costs a bounded amount
+of memory and no loop time. The drop is not per topic; the log is unaffected.
 """
 
 from __future__ import annotations
 
 import sys
+import threading
+import time
+from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import TracebackType
@@ -29,11 +35,29 @@ from catchctl.errors import InputError
 from catchctl.recording import schemas
 from catchctl.recording.live_address import LiveAddress
 
-__all__ = ["LIVE_BACKLOG", "LiveServer", "live_server"]
+__all__ = [
+    "LIVE_BACKLOG",
+    "LIVE_HANDOFF_S",
+    "LIVE_LINGER_S",
+    "LIVE_QUEUE",
+    "LiveServer",
+    "live_server",
+]
 
 LIVE_BACKLOG = 1024
-"""Data messages queued per client before the oldest are dropped: at a 60 Hz frame
-rate with ~10 messages per frame, about 1.7 s of a press."""
+"""Data messages the SDK queues per client before the oldest are dropped: at a 60 Hz
+frame rate with ~10 messages per frame, about 1.7 s of a press."""
+LIVE_QUEUE = 1024
+"""Messages waiting for the hand-off thread before the oldest are dropped (a press
+publishes ~7 per hand-off period)."""
+LIVE_LINGER_S = 0.3
+"""How long :meth:`LiveServer.stop` lets the SDK send its queues before stopping it, s
+(only after a run that published anything)."""
+LIVE_HANDOFF_S = 0.05
+"""How often the hand-off thread passes the queued messages to the SDK, s of wall time:
+a client sees the run at most this much later. Each hand-off takes the interpreter lock
+from the loop for a moment; at 20 per second that is not measurable (at 100 per second
+the loop's median step rose a few %, bench/bench_live.py)."""
 
 
 class LiveServer:
@@ -53,6 +77,8 @@ class LiveServer:
         Other topics are advertised when first published.
     backlog : int
         Messages queued per client before the oldest are dropped.
+    queue : int
+        Messages waiting for the hand-off thread before the oldest are dropped.
 
     Raises
     ------
@@ -67,6 +93,7 @@ class LiveServer:
         name: str = "catchctl",
         topics: dict[str, str] | None = None,
         backlog: int = LIVE_BACKLOG,
+        queue: int = LIVE_QUEUE,
     ) -> None:
         import foxglove  # imported with a live run only: the CLI's start stays fast
 
@@ -76,6 +103,9 @@ class LiveServer:
         self._stopped = False
         self.error: str | None = None
         """Why publishing stopped early (the run and its log go on), or None."""
+        self._queue: deque[tuple[Any, bytes, int]] = deque(maxlen=queue)
+        self._wake = threading.Event()
+        self._published = False
         # the channels exist before the server does: a client that connects at once is
         # told of all of them in one advertisement (the SDK refused subscriptions to a
         # channel added while a client was connecting)
@@ -93,6 +123,8 @@ class LiveServer:
             self._close_channels()
             raise InputError(f"--live-address {address}: cannot listen there ({err})") from None
         self.address = LiveAddress(address.host, self._server.port)
+        self._handoff = threading.Thread(target=self._hand_off, name="catchctl-live", daemon=True)
+        self._handoff.start()
 
     @property
     def port(self) -> int:
@@ -132,19 +164,43 @@ class LiveServer:
         """
         if self._stopped or self.error is not None:
             return
-        try:
-            channel = self._channels.get(topic)
-            if channel is None:
-                channel = self._channel(topic, schema_name, schema_text)
-            channel.log(bytes(data), log_time=log_time_ns)
-        except Exception as err:  # a failed live view never stops the run or its log
-            self.error = f"{type(err).__name__}: {err}"
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, schema_name, schema_text)
+        # deque.append is atomic: the hand-off thread pops from the other end
+        self._queue.append((channel, bytes(data), log_time_ns))
+        self._published = True
+
+    def _hand_off(self) -> None:
+        """The hand-off thread: the queue to the SDK every period, and once more at stop."""
+        queue = self._queue
+        while True:
+            stopping = self._wake.wait(LIVE_HANDOFF_S)
+            try:
+                while queue:
+                    channel, data, t = queue.popleft()
+                    channel.log(data, log_time=t)
+            except Exception as err:  # a failed live view never stops the run or its log
+                self.error = f"{type(err).__name__}: {err}"
+                queue.clear()
+                return
+            if stopping:
+                return
 
     def stop(self) -> None:
-        """Unadvertise the channels and stop the server; a second call does nothing."""
+        """Send what is queued, unadvertise the channels and stop the server.
+
+        A second call does nothing.
+        """
         if self._stopped:
             return
         self._stopped = True
+        self._wake.set()
+        self._handoff.join()
+        if self._published:
+            # the SDK drops what it has not sent when stopped, and a run's last messages
+            # (calibrate's θ̂ log comes in one burst) are the ones a viewer wants to see
+            time.sleep(LIVE_LINGER_S)
         self._close_channels()
         self._server.stop()
 
