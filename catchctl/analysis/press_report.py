@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -12,7 +13,7 @@ from matplotlib.figure import Figure
 
 from catchctl.core.defaults import SAMPLE_TIMES_S
 
-__all__ = ["PressTrace", "render_press_report"]
+__all__ = ["PressTrace", "render_press_report", "report_heading"]
 
 
 @dataclass
@@ -58,6 +59,10 @@ class PressTrace:
     command_depth_mm: np.ndarray
 
 
+_FIGSIZE_IN = (16, 8.5)
+_DPI = 100
+
+
 def render_press_report(
     trace: PressTrace,
     title: str,
@@ -71,12 +76,44 @@ def render_press_report(
     the reference; deformation and end-effector depth against the reference depth; the
     taxel force maps at the sample times; θ̂ in the title.
     """
-    fig = Figure(figsize=(16, 8.5), dpi=100)
+    fig = Figure(figsize=_FIGSIZE_IN, dpi=_DPI)
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(2, 4, height_ratios=[1.0, 1.0], hspace=0.35, wspace=0.3)
-    ct, ft = trace.control_t, trace.frame_t
+    _force_panel(fig.add_subplot(grid[0, 0]), trace)
+    _area_panel(fig.add_subplot(grid[0, 1]), trace)
+    _deformation_panel(fig.add_subplot(grid[0, 2]), trace)
+    _effector_panel(fig.add_subplot(grid[0, 3]), trace)
+    vmax = float(np.max(trace.taxel_force_n, initial=0.0)) or 1.0
+    for i, ts in enumerate(sample_times):
+        _taxel_map(fig, fig.add_subplot(grid[1, i]), trace, ts, vmax)
+    fig.suptitle(report_heading(title, theta, stop_reason), fontsize=10)
+    buf = io.BytesIO()
+    # zlib level 1 instead of 6: the same pixels, ~40 ms less, a somewhat larger file
+    fig.savefig(buf, format="png", pil_kwargs={"compress_level": 1})
+    return buf.getvalue()
 
-    ax = fig.add_subplot(grid[0, 0])
+
+def report_heading(title: str, theta: Mapping[str, float], stop_reason: str | None) -> str:
+    """The figure's heading: the run's title, θ̂ with its units, and the stop if any."""
+    th = ", ".join(f"{k} = {v:.4g}" for k, v in theta.items())
+    head = f"{title}\nθ̂: {th}  (mm, N, s)"
+    if stop_reason:
+        head += f"\nSTOPPED: {stop_reason}"
+    return head
+
+
+def _titled(ax: Any, title: str, xlabel: str, ylabel: str, **title_kw: Any) -> None:
+    """Label a panel. The title is pinned at the top edge (y = 1), where matplotlib's
+    automatic placement puts it anyway on these panels (no top ticks, no offset text):
+    pinned, the draw skips that search, which measures the tick labels once more."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, y=1.0, **title_kw)
+
+
+def _force_panel(ax: Any, trace: PressTrace) -> None:
+    """Resultant force: measured and (simulation) true, against the target ±5 %."""
+    ct, ft = trace.control_t, trace.frame_t
     ax.fill_between(
         ct,
         0.95 * trace.target_force_n,
@@ -89,57 +126,71 @@ def render_press_report(
     ax.plot(ft, trace.force_n, color="tab:blue", lw=1, label="measured (fingertip)")
     if trace.true_force_n is not None:
         ax.plot(ft, trace.true_force_n, color="k", lw=0.8, ls="--", label="ground truth (plant)")
-    ax.set(xlabel="t (s)", ylabel="resultant force (N)", title="force tracking")
+    _titled(ax, "force tracking", "t (s)", "resultant force (N)")
     ax.legend(fontsize=8)
 
-    ax = fig.add_subplot(grid[0, 1])
+
+def _area_panel(ax: Any, trace: PressTrace) -> None:
+    """Contact area: the reference's, the hull of the activated taxels, the sub-taxel
+    estimate and (simulation) the plant's."""
+    ft = trace.frame_t
     ax.plot(ft, trace.reference_area_mm2, color="tab:green", lw=1, label="reference (grid)")
     ax.plot(ft, trace.hull_area_mm2, color="tab:orange", lw=1, label="hull_area (activated taxels)")
     ax.plot(ft, trace.subtaxel_area_mm2, color="tab:red", lw=1, label="subtaxel_area")
     if trace.true_area_mm2 is not None:
         ax.plot(ft, trace.true_area_mm2, color="k", lw=0.8, ls="--", label="true_area (plant)")
-    ax.set(xlabel="t (s)", ylabel="contact area (mm²)", title="contact area")
+    _titled(ax, "contact area", "t (s)", "contact area (mm²)")
     ax.legend(fontsize=8)
 
-    ax = fig.add_subplot(grid[0, 2])
-    ax.plot(ct, trace.reference_depth_mm, color="tab:green", lw=1, label="reference depth")
-    ax.plot(ft, trace.max_deformation_mm, color="tab:red", lw=1, label="max taxel deformation")
-    ax.set(xlabel="t (s)", ylabel="deformation (mm)", title="deformation")
+
+def _deformation_panel(ax: Any, trace: PressTrace) -> None:
+    """The largest taxel deformation against the reference depth."""
+    ax.plot(
+        trace.control_t, trace.reference_depth_mm, color="tab:green", lw=1, label="reference depth"
+    )
+    ax.plot(
+        trace.frame_t,
+        trace.max_deformation_mm,
+        color="tab:red",
+        lw=1,
+        label="max taxel deformation",
+    )
+    _titled(ax, "deformation", "t (s)", "deformation (mm)")
     ax.legend(fontsize=8)
 
-    ax = fig.add_subplot(grid[0, 3])
-    ax.plot(ct, trace.command_depth_mm, color="tab:purple", lw=2.5, alpha=0.5, label="commanded")
-    ax.plot(ft, trace.ee_depth_mm, color="k", lw=0.8, ls="--", label="measured")
-    ax.set(xlabel="t (s)", ylabel="end-effector depth (mm)", title="end effector")
+
+def _effector_panel(ax: Any, trace: PressTrace) -> None:
+    """The commanded end-effector depth against the measured one."""
+    ax.plot(
+        trace.control_t,
+        trace.command_depth_mm,
+        color="tab:purple",
+        lw=2.5,
+        alpha=0.5,
+        label="commanded",
+    )
+    ax.plot(trace.frame_t, trace.ee_depth_mm, color="k", lw=0.8, ls="--", label="measured")
+    _titled(ax, "end effector", "t (s)", "end-effector depth (mm)")
     ax.legend(fontsize=8)
 
-    vmax = float(np.max(trace.taxel_force_n, initial=0.0)) or 1.0
-    yz = trace.taxel_yz_mm
-    for i, ts in enumerate(sample_times):
-        ax = fig.add_subplot(grid[1, i])
-        if ft.size and ts <= ft[-1] + 1e-9:
-            k = int(np.clip(np.searchsorted(ft, ts - 1e-9), 0, ft.size - 1))
-            sc = ax.scatter(
-                yz[:, 0],
-                yz[:, 1],
-                c=trace.taxel_force_n[k],
-                s=28,
-                cmap="viridis",
-                vmin=0,
-                vmax=vmax,
-            )
-            ax.set_title(f"taxel force, t = {ft[k]:.2f} s", fontsize=9)
-            fig.colorbar(sc, ax=ax, shrink=0.8).ax.set_title("N", fontsize=8)
-        else:
-            ax.text(0.5, 0.5, f"no frame at {ts:g} s", ha="center", transform=ax.transAxes)
-        ax.set_aspect("equal")
-        ax.set(xlabel="y (mm)", ylabel="z (mm)")
 
-    th = ", ".join(f"{k} = {v:.4g}" for k, v in theta.items())
-    head = f"{title}\nθ̂: {th}  (mm, N, s)"
-    if stop_reason:
-        head += f"\nSTOPPED: {stop_reason}"
-    fig.suptitle(head, fontsize=10)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+def _taxel_map(fig: Any, ax: Any, trace: PressTrace, ts: float, vmax: float) -> None:
+    """The taxel forces of the first frame at or after ``ts`` (s), on a shared scale."""
+    ft, yz = trace.frame_t, trace.taxel_yz_mm
+    if ft.size and ts <= ft[-1] + 1e-9:
+        k = int(np.clip(np.searchsorted(ft, ts - 1e-9), 0, ft.size - 1))
+        sc = ax.scatter(
+            yz[:, 0],
+            yz[:, 1],
+            c=trace.taxel_force_n[k],
+            s=28,
+            cmap="viridis",
+            vmin=0,
+            vmax=vmax,
+        )
+        ax.set_title(f"taxel force, t = {ft[k]:.2f} s", fontsize=9, y=1.0)
+        fig.colorbar(sc, ax=ax, shrink=0.8).ax.set_title("N", fontsize=8, y=1.0)
+    else:
+        ax.text(0.5, 0.5, f"no frame at {ts:g} s", ha="center", transform=ax.transAxes)
+    ax.set_aspect("equal")
+    ax.set(xlabel="y (mm)", ylabel="z (mm)")
