@@ -36,7 +36,7 @@ from catchctl.core.commands import DepthCommand, ForceCommand
 from catchctl.core.frames import SensorFrame
 from catchctl.core.station import StationInfo
 from catchctl.errors import InputError, SafetyStop
-from catchctl.recording import schemas
+from catchctl.recording import cdr, schemas
 from catchctl.recording.station_record import encode_station
 from catchctl.units import UNIT_SYSTEM, UNITS
 
@@ -76,6 +76,20 @@ def encode_metadata(record: Mapping[str, Any]) -> dict[str, str]:
     }
 
 
+def _encode_with_rosbags(typename: str, fields: Mapping[str, Any], sec: int, nanosec: int) -> bytes:
+    """CDR bytes by rosbags, from a message :class:`schemas.MessageFactory` builds: the
+    reference the compiled encoders (:mod:`catchctl.recording.cdr`) match, and the path
+    for what they do not take (a header of the caller's, a value they cannot pack); it
+    raises the errors of a bad field."""
+    store = schemas.typestore()
+    types = store.types
+    header = types["std_msgs/msg/Header"](
+        types["builtin_interfaces/msg/Time"](sec, nanosec), schemas.FRAME_ID
+    )
+    msg = schemas.message_factory(typename).build(fields, header)
+    return bytes(store.serialize_cdr(msg, typename, little_endian=True))
+
+
 class _FlushedFile:
     """A file every write of which reaches the operating system at once.
 
@@ -108,7 +122,9 @@ class _FlushedFile:
 class _Channel:
     id: int
     topic: str
-    factory: schemas.MessageFactory
+    typename: str
+    names: frozenset[str]
+    encode: cdr.Encoder | None
     count: int = 0
 
 
@@ -231,24 +247,11 @@ class RunRecorder:
             self._mcap.add_metadata(name, record)
 
     def _init_types(self) -> None:
-        store = schemas.typestore()
-        types = store.types
-        self._Time = types["builtin_interfaces/msg/Time"]
-        self._Header = types["std_msgs/msg/Header"]
-        self._Vector3 = types["geometry_msgs/msg/Vector3"]
-        self._Wrench = types["geometry_msgs/msg/Wrench"]
-        self._WrenchStamped = types["geometry_msgs/msg/WrenchStamped"]
-        self._PointCloud2 = types["sensor_msgs/msg/PointCloud2"]
-        self._FrameInfo = types["catchctl_msgs/msg/FrameInfo"]
-        self._FieldSnapshot = types["catchctl_msgs/msg/FieldSnapshot"]
-        self._ContactTruth = types["catchctl_msgs/msg/ContactTruth"]
-        point_field = types["sensor_msgs/msg/PointField"]
         self._point_fields = [
-            point_field(name, offset, schemas.POINTFIELD_CODES[dtype], 1)
-            for name, (dtype, offset) in schemas.TAXEL_DTYPE.fields.items()
+            {"name": name, "offset": off, "datatype": schemas.POINTFIELD_CODES[dtype], "count": 1}
+            for name, (dtype, off) in schemas.TAXEL_DTYPE.fields.items()
         ]
-        self._zero = self._Vector3(0.0, 0.0, 0.0)
-        self._serialize = store.serialize_cdr
+        self._zero = {"x": 0.0, "y": 0.0, "z": 0.0}
 
     # -- plumbing ---------------------------------------------------------------------
 
@@ -266,14 +269,14 @@ class RunRecorder:
         if self._closed:
             raise ValueError(f"{self.path}: recorder is closed")
 
-    def _stamp(self, t: float) -> tuple[int, Any]:
+    def _stamp(self, t: float) -> int:
+        """The log time of station time ``t``, ns since the Unix epoch."""
         if not math.isfinite(t):
             raise ValueError(f"message time must be finite, got {t!r}")
         ns = self._start_ns + round(t * 1e9)
         if ns < 0:
             raise ValueError(f"message time {t!r} s lies before the Unix epoch")
-        sec, nanosec = divmod(ns, 1_000_000_000)
-        return ns, self._Header(self._Time(sec, nanosec), schemas.FRAME_ID)
+        return ns
 
     def _channel(self, topic: str) -> _Channel:
         channel = self._channels.get(topic)
@@ -293,13 +296,22 @@ class RunRecorder:
         channel_id = self._mcap.register_channel(
             topic=topic, message_encoding=schemas.MESSAGE_ENCODING, schema_id=schema_id
         )
-        factory = schemas.message_factory(typename)
-        channel = _Channel(channel_id, topic, factory)
+        names = frozenset(name for name, _ in schemas._fielddefs(typename)[1])
+        channel = _Channel(channel_id, topic, typename, names, cdr.encoder(typename))
         self._channels[topic] = channel
         return channel
 
-    def _add(self, channel: _Channel, ns: int, msg: Any, sequence: int) -> None:
-        data = self._serialize(msg, channel.factory.typename, little_endian=True)
+    def _add(self, channel: _Channel, ns: int, fields: Mapping[str, Any], sequence: int) -> None:
+        """Encode one message from its fields (header: the stamp of ``ns``) and log it."""
+        sec, nanosec = divmod(ns, 1_000_000_000)
+        data = None
+        if channel.encode is not None and "header" not in fields:
+            try:
+                data = channel.encode(fields, sec, nanosec)
+            except Exception:  # rosbags' path below raises the proper error, if any
+                data = None
+        if data is None:
+            data = _encode_with_rosbags(channel.typename, fields, sec, nanosec)
         self._mcap.add_message(
             channel_id=channel.id,
             log_time=ns,
@@ -338,34 +350,37 @@ class RunRecorder:
             rigid pad pressed ``ee_depth`` into the sample) and (y, z) as laid out.
         """
         self._check_open()
-        ns, header = self._stamp(frame.t)
+        ns = self._stamp(frame.t)
         seq = int(frame.seq)
         buf = self._taxel_points(frame, positions_mm)
         n = buf.size
         activated = buf["activated"]
 
-        wrench = self._WrenchStamped(
-            header, self._Wrench(self._Vector3(float(frame.resultant_force), 0.0, 0.0), self._zero)
-        )
+        force = {"x": float(frame.resultant_force), "y": 0.0, "z": 0.0}
+        wrench = {"wrench": {"force": force, "torque": self._zero}}
         self._add(self._channel(schemas.TOPIC_WRENCH), ns, wrench, seq)
-        cloud = self._PointCloud2(
-            header,
-            1,
-            n,
-            self._point_fields,
-            False,
-            schemas.TAXEL_DTYPE.itemsize,
-            schemas.TAXEL_DTYPE.itemsize * n,
-            buf.view(np.uint8),
-            True,
-        )
+        cloud = {
+            "height": 1,
+            "width": n,
+            "fields": self._point_fields,
+            "is_bigendian": False,
+            "point_step": schemas.TAXEL_DTYPE.itemsize,
+            "row_step": schemas.TAXEL_DTYPE.itemsize * n,
+            "data": buf.view(np.uint8),
+            "is_dense": True,
+        }
         self._add(self._channel(schemas.TOPIC_TAXELS), ns, cloud, seq)
-        info = self._FrameInfo(header, seq, float(frame.ee_depth), n, int(activated.sum()))
+        info = {
+            "seq": seq,
+            "ee_depth": float(frame.ee_depth),
+            "n_taxels": n,
+            "n_activated": int(activated.sum()),
+        }
         self._add(self._channel(schemas.TOPIC_FRAME), ns, info, seq)
         if frame.field_phi is not None:
-            self._add(self._channel(schemas.TOPIC_FIELD), ns, self._field(header, frame), seq)
+            self._add(self._channel(schemas.TOPIC_FIELD), ns, self._field(frame), seq)
         if frame.truth is not None:
-            self._write_truth(ns, header, seq, frame)
+            self._write_truth(ns, seq, frame)
         self._after_write(frame.t)
 
     def _taxel_points(self, frame: SensorFrame, positions_mm: np.ndarray | None) -> np.ndarray:
@@ -399,22 +414,19 @@ class RunRecorder:
         buf["activated"] = np.asarray(frame.activated, dtype=bool)
         return buf
 
-    def _write_truth(self, ns: int, header: Any, seq: int, frame: SensorFrame) -> None:
+    def _write_truth(self, ns: int, seq: int, frame: SensorFrame) -> None:
         """The frame's ground truth on the ``/catchctl/ground_truth/`` topics (simulation only)."""
         truth = frame.truth
         assert truth is not None
-        wrench = self._WrenchStamped(
-            header,
-            self._Wrench(self._Vector3(float(truth.resultant_force), 0.0, 0.0), self._zero),
-        )
+        force = {"x": float(truth.resultant_force), "y": 0.0, "z": 0.0}
+        wrench = {"wrench": {"force": force, "torque": self._zero}}
         self._add(self._channel(schemas.TOPIC_TRUE_WRENCH), ns, wrench, seq)
-        contact = self._ContactTruth(
-            header,
-            float(truth.resultant_force),
-            float(truth.contact_area),
-            np.ascontiguousarray(truth.taxel_force, dtype=np.float32),
-            np.ascontiguousarray(truth.taxel_displacement, dtype=np.float32),
-        )
+        contact = {
+            "resultant_force": float(truth.resultant_force),
+            "contact_area": float(truth.contact_area),
+            "point_force": np.ascontiguousarray(truth.taxel_force, dtype=np.float32),
+            "point_deformation": np.ascontiguousarray(truth.taxel_displacement, dtype=np.float32),
+        }
         self._add(self._channel(schemas.TOPIC_TRUE_CONTACT), ns, contact, seq)
         phi = np.asarray(truth.face_phi, dtype=np.float32)
         grid = None if self._station is None else self._station.grid
@@ -423,18 +435,19 @@ class RunRecorder:
             origin = np.array([grid.x[-1], grid.y[0], grid.z[0]], dtype=float)
         except (AttributeError, IndexError, TypeError):
             spacing = origin = np.full(3, np.nan)
-        face = self._FieldSnapshot(
-            header,
-            1,
-            *phi.shape,
-            spacing,
-            origin,
-            np.ascontiguousarray(phi).reshape(-1),
-            np.ascontiguousarray(truth.face_traction, dtype=np.float32).reshape(-1),
-        )
+        ny, nz = phi.shape
+        face = {
+            "nx": 1,
+            "ny": ny,
+            "nz": nz,
+            "spacing": spacing,
+            "origin": origin,
+            "phi": np.ascontiguousarray(phi).reshape(-1),
+            "face_force": np.ascontiguousarray(truth.face_traction, dtype=np.float32).reshape(-1),
+        }
         self._add(self._channel(schemas.TOPIC_TRUE_FACE), ns, face, seq)
 
-    def _field(self, header: Any, frame: SensorFrame) -> Any:
+    def _field(self, frame: SensorFrame) -> dict[str, Any]:
         phi = np.asarray(frame.field_phi, dtype=np.float32)
         shape = phi.shape if phi.ndim == 3 else (phi.size, 1, 1)
         face = (
@@ -448,9 +461,16 @@ class RunRecorder:
             origin = np.array([grid.x[0], grid.y[0], grid.z[0]], dtype=float)
         except (AttributeError, IndexError, TypeError):
             spacing = origin = np.full(3, np.nan)
-        return self._FieldSnapshot(
-            header, *shape, spacing, origin, np.ascontiguousarray(phi).reshape(-1), face
-        )
+        nx, ny, nz = shape
+        return {
+            "nx": nx,
+            "ny": ny,
+            "nz": nz,
+            "spacing": spacing,
+            "origin": origin,
+            "phi": np.ascontiguousarray(phi).reshape(-1),
+            "face_force": face,
+        }
 
     def write(self, topic: str, t: float, /, **fields: Any) -> None:
         """Record one message on ``topic`` at station time ``t`` (s).
@@ -471,9 +491,11 @@ class RunRecorder:
         """
         self._check_open()
         channel = self._channel(topic)
-        ns, header = self._stamp(t)
-        msg = channel.factory.build(fields, header)
-        self._add(channel, ns, msg, channel.count)
+        ns = self._stamp(t)
+        unknown = fields.keys() - channel.names
+        if unknown:
+            raise TypeError(f"{channel.typename} has no field {', '.join(sorted(unknown))}")
+        self._add(channel, ns, fields, channel.count)
         self._after_write(t)
 
     def write_command(self, t: float, command: DepthCommand | ForceCommand) -> None:
@@ -507,7 +529,7 @@ class RunRecorder:
         Its log time is station time ``t`` (default: the latest message time).
         """
         self._check_open()
-        ns, _ = self._stamp(self._last_t if t is None else t)
+        ns = self._stamp(self._last_t if t is None else t)
         self._mcap.add_attachment(
             create_time=time.time_ns(),
             log_time=ns,
