@@ -17,6 +17,14 @@ Run from the repository root::
    controller (``on_frame`` + ``step``) and the rest. The "before" press runs the old
    plant in the simulator and the old controller, alternating with the new one.
 
+4. ``--parts``: the press report and the MCAP log, before and after, in one process
+   (:func:`report_and_log`): the report of one press drawn by ``analysis/press_report.py``
+   as it was at :data:`PARTS_BASE` and as it is (alternating, CPU time, and whether the
+   pixels are the same), and the messages of one press written by
+   ``recording/writer.py`` at :data:`PARTS_BASE` and now (the calls of a real press
+   replayed into both, alternating; CPU time, and whether the messages are the same
+   bytes). ``--parts-only`` runs this section alone (about a minute).
+
 3. The run loop's own cost per 1 kHz step (the engine and the press plan, with press's
    subscribers and a 100 Hz log) on a station and a controller that cost nothing: what
    a change to the loop adds or saves, apart from the plant and the controller.
@@ -50,12 +58,14 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
-from baseline import BASELINE, BaselineError, baseline_modules  # noqa: E402
+from baseline import BASELINE, BaselineError, baseline_modules, load_module  # noqa: E402
 from bench_plant import machine_info, pin_to_one_core, summarise  # noqa: E402
 
 __all__ = ["main"]
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "out" / "press.json"
+PARTS_BASE = "68991bb"
+"""The tree before the report and log changes of issue 14 (2026-12-24)."""
 PRESS_S = 17.0
 FRAME_S = 1 / 60
 
@@ -245,6 +255,116 @@ def press_end_to_end(versions: dict[str, Any], repeats: int) -> dict[str, Any]:
     return out
 
 
+def _capture_press(tmp: Path) -> tuple[list[tuple[str, tuple, dict]], Any, Any, Any]:
+    """One 17 s press in-process, keeping its report's inputs and its recorder calls."""
+    import catchctl.analysis.press_report as report
+    from catchctl.recording import writer
+    from catchctl.runtime.press import PressConfig, run_press
+
+    calls: list[tuple[str, tuple, dict]] = []
+    kept: dict[str, Any] = {}
+    saved = {n: getattr(writer.RunRecorder, n) for n in ("__init__", "write_frame", "write")}
+    render = report.render_press_report
+
+    def spy(name: str) -> Any:
+        def inner(self: Any, *a: Any, **k: Any) -> Any:
+            calls.append((name, a, k))
+            return saved[name](self, *a, **k)
+
+        return inner
+
+    def keep_report(*a: Any) -> bytes:
+        kept["report"] = a
+        return render(*a)
+
+    for n in saved:
+        setattr(writer.RunRecorder, n, spy(n))
+    report.render_press_report = keep_report
+    try:
+        run_press(PressConfig(material="nano-foam", out=tmp, run_id="capture", progress=False))
+    finally:
+        for n, fn in saved.items():
+            setattr(writer.RunRecorder, n, fn)
+        report.render_press_report = render
+    return calls, kept["report"], report, writer
+
+
+def _replay(writer_module: Any, calls: list, path: Path) -> tuple[float, list[bytes]]:
+    """CPU seconds to write the captured calls into a new log, and its messages' bytes."""
+    from mcap.reader import make_reader
+
+    (_, init_args, init_kw), rest = calls[0], calls[1:]
+    path.unlink(missing_ok=True)
+    t0 = time.thread_time()
+    # the log file is ours, and so is the epoch: both versions stamp the same times
+    kw = {**init_kw, "start_ns": 1_800_000_000 * 10**9}
+    rec = writer_module.RunRecorder(path, *init_args[1:], **kw)
+    for name, a, k in rest:
+        getattr(rec, name)(*a, **k)
+    rec.close()
+    cpu = time.thread_time() - t0
+    with path.open("rb") as fh:
+        data = [bytes(m.data) for _, _, m in make_reader(fh).iter_messages(log_time_order=False)]
+    return cpu, data
+
+
+def report_and_log(rounds: int) -> dict[str, Any]:
+    """The report and the log of one press, :data:`PARTS_BASE` against now (CPU s)."""
+    import io
+
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory() as tmp:
+        calls, args, new_report, new_writer = _capture_press(Path(tmp))
+        old_report = load_module(PARTS_BASE, "catchctl/analysis/press_report.py")
+        old_writer = load_module(PARTS_BASE, "catchctl/recording/writer.py")
+        cpu: dict[str, list[float]] = {k: [] for k in ("report_before", "report_after",
+                                                      "log_before", "log_after")}  # fmt: skip
+        pngs: dict[str, bytes] = {}
+        logs: dict[str, list[bytes]] = {}
+        # each timed call starts from a collected heap: the other version's garbage
+        # would otherwise be collected, and billed, inside the next call
+        for _ in range(rounds):
+            for tag, rep in (("before", old_report), ("after", new_report)):
+                gc.collect()
+                t0 = time.thread_time()
+                pngs[tag] = rep.render_press_report(*args)
+                cpu[f"report_{tag}"].append(time.thread_time() - t0)
+        for _ in range(rounds):
+            for tag, wri in (("before", old_writer), ("after", new_writer)):
+                gc.collect()
+                c, logs[tag] = _replay(wri, calls, Path(tmp) / f"{tag}.mcap")
+                cpu[f"log_{tag}"].append(c)
+    pixels = {k: np.asarray(Image.open(io.BytesIO(v))) for k, v in pngs.items()}
+    out: dict[str, Any] = {k: statistics.median(v) for k, v in cpu.items()}
+    out.update(
+        rounds=rounds,
+        all=cpu,
+        messages=len(logs["after"]),
+        same_pixels=bool(np.array_equal(pixels["before"], pixels["after"])),
+        png_bytes={k: len(v) for k, v in pngs.items()},
+        same_messages=logs["before"] == logs["after"],
+    )
+    return out
+
+
+def _parts_markdown(parts: dict[str, Any]) -> str:
+    def row(label: str, key: str) -> str:
+        b, a = parts[f"{key}_before"], parts[f"{key}_after"]
+        return f"| {label} | {b:.3f} | {a:.3f} | {a / b:.2f} |"
+
+    return "\n".join([
+        f"| one press's (CPU s, median of {parts['rounds']}) | before ({PARTS_BASE}) | after "
+        "| after ÷ before |",
+        "|---|---:|---:|---:|",
+        row("report PNG (render_press_report)", "report"),
+        row(f"MCAP log ({parts['messages']} messages, RunRecorder)", "log"),
+        "",
+        f"Same pixels: {parts['same_pixels']} (PNG {parts['png_bytes']['before']} → "
+        f"{parts['png_bytes']['after']} bytes); same message bytes: {parts['same_messages']}.",
+    ])  # fmt: skip
+
+
 def _markdown(step: dict[str, Any], e2e: dict[str, Any]) -> str:
     lines = [
         "| quantity | " + " | ".join(k for k in step if k in e2e) + " |",
@@ -290,10 +410,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cpu", type=int, default=None, help="core to pin to (last allowed)")
     parser.add_argument("--no-baseline", action="store_true", help=f"skip {BASELINE}")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output path")
+    parser.add_argument("--parts", action="store_true", help="also the report and the log")
+    parser.add_argument("--parts-only", action="store_true", help="only the report and log")
+    parser.add_argument("--parts-rounds", type=int, default=7, help="rounds of --parts")
     args = parser.parse_args(argv)
     pinned = pin_to_one_core(args.cpu)
     info = machine_info(pinned)
     info["load_average_start"] = os.getloadavg()
+    if args.parts or args.parts_only:
+        print("[report and log]", file=sys.stderr, flush=True)
+        parts = report_and_log(args.parts_rounds)
+        print(_parts_markdown(parts))
+        if args.parts_only:
+            info["load_average_end"] = os.getloadavg()
+            out = args.out.with_name("press_parts.json")
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps({"machine": info, "parts": parts}, indent=1) + "\n")
+            la0, la1 = info["load_average_start"], info["load_average_end"]
+            print(
+                f"\nMachine: {info['cpu_model']}, nproc {info['nproc']}, pinned to CPU "
+                f"{info['pinned_cpu']}; load average {la0[0]:.1f} → {la1[0]:.1f}; "
+                f"catchctl {info['catchctl_revision']}; {info['date_utc']}. Raw: {out}"
+            )
+            return 0
     from catchctl.control import press_controller
     from catchctl.model.plant import ViscoelasticPlant
 
@@ -320,9 +459,8 @@ def main(argv: list[str] | None = None) -> int:
     info["load_average_end"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
-        json.dumps(
-            {"machine": info, "control_step": step, "loop": loop, "press": e2e}, indent=1
-        ) + "\n"
+        json.dumps({"machine": info, "control_step": step, "loop": loop, "press": e2e}, indent=1)
+        + "\n"
     )
     print(_markdown(step, e2e))
     print(f"\nRun loop alone: {loop['run_loop_overhead_per_step_us']:.2f} µs per step.")
