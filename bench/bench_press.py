@@ -189,6 +189,28 @@ def loop_overhead(rounds: int = 20, duration_s: float = 3.0) -> dict[str, float]
     return {"run_loop_overhead_per_step_us": min(times)}
 
 
+def _timed(
+    cls: type, names: tuple[str, ...], spent: dict[str, float], bucket: str
+) -> dict[str, Any]:
+    """Wrap methods of ``cls`` so that their wall time adds up in ``spent[bucket]``;
+    returns the originals, to be put back."""
+    saved = {n: getattr(cls, n) for n in names}
+
+    def wrap(fn: Any) -> Any:
+        def inner(self: Any, *a: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(self, *a)
+            finally:
+                spent[bucket] += time.perf_counter() - t0
+
+        return inner
+
+    for n, fn in saved.items():
+        setattr(cls, n, wrap(fn))
+    return saved
+
+
 def press_end_to_end(versions: dict[str, Any], repeats: int) -> dict[str, Any]:
     """Wall time of the default 17 s press with log, report and summary, by share."""
     import catchctl.devices.simulator as simulator
@@ -198,21 +220,7 @@ def press_end_to_end(versions: dict[str, Any], repeats: int) -> dict[str, Any]:
     spent = {"simulator": 0.0, "controller": 0.0}
 
     def timed(cls: type, names: tuple[str, ...], bucket: str) -> dict[str, Any]:
-        saved = {n: getattr(cls, n) for n in names}
-
-        def wrap(fn: Any) -> Any:
-            def inner(self: Any, *a: Any) -> Any:
-                t0 = time.perf_counter()
-                try:
-                    return fn(self, *a)
-                finally:
-                    spent[bucket] += time.perf_counter() - t0
-
-            return inner
-
-        for n, fn in saved.items():
-            setattr(cls, n, wrap(fn))
-        return saved
+        return _timed(cls, names, spent, bucket)
 
     original = {"plant": simulator.ViscoelasticPlant, "controller": press.PressController}
     runs: dict[str, dict[str, list[float]]] = {
@@ -402,6 +410,31 @@ def _markdown(step: dict[str, Any], e2e: dict[str, Any]) -> str:
     return "\n".join(lines)  # fmt: skip
 
 
+def _parts_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--parts", action="store_true", help="also the report and the log")
+    parser.add_argument("--parts-only", action="store_true", help="only the report and log")
+    parser.add_argument("--parts-rounds", type=int, default=7, help="rounds of --parts")
+
+
+def _run_parts(args: argparse.Namespace, info: dict[str, Any]) -> None:
+    """The ``--parts`` section: print its table; alone, with the machine line and JSON."""
+    print("[report and log]", file=sys.stderr, flush=True)
+    parts = report_and_log(args.parts_rounds)
+    print(_parts_markdown(parts))
+    if not args.parts_only:
+        return
+    info["load_average_end"] = os.getloadavg()
+    out = args.out.with_name("press_parts.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": info, "parts": parts}, indent=1) + "\n")
+    la0, la1 = info["load_average_start"], info["load_average_end"]
+    print(
+        f"\nMachine: {info['cpu_model']}, nproc {info['nproc']}, pinned to CPU "
+        f"{info['pinned_cpu']}; load average {la0[0]:.1f} → {la1[0]:.1f}; "
+        f"catchctl {info['catchctl_revision']}; {info['date_utc']}. Raw: {out}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run, print the table and the machine line, write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -410,28 +443,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cpu", type=int, default=None, help="core to pin to (last allowed)")
     parser.add_argument("--no-baseline", action="store_true", help=f"skip {BASELINE}")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output path")
-    parser.add_argument("--parts", action="store_true", help="also the report and the log")
-    parser.add_argument("--parts-only", action="store_true", help="only the report and log")
-    parser.add_argument("--parts-rounds", type=int, default=7, help="rounds of --parts")
+    _parts_arguments(parser)
     args = parser.parse_args(argv)
     pinned = pin_to_one_core(args.cpu)
     info = machine_info(pinned)
     info["load_average_start"] = os.getloadavg()
     if args.parts or args.parts_only:
-        print("[report and log]", file=sys.stderr, flush=True)
-        parts = report_and_log(args.parts_rounds)
-        print(_parts_markdown(parts))
+        _run_parts(args, info)
         if args.parts_only:
-            info["load_average_end"] = os.getloadavg()
-            out = args.out.with_name("press_parts.json")
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps({"machine": info, "parts": parts}, indent=1) + "\n")
-            la0, la1 = info["load_average_start"], info["load_average_end"]
-            print(
-                f"\nMachine: {info['cpu_model']}, nproc {info['nproc']}, pinned to CPU "
-                f"{info['pinned_cpu']}; load average {la0[0]:.1f} → {la1[0]:.1f}; "
-                f"catchctl {info['catchctl_revision']}; {info['date_utc']}. Raw: {out}"
-            )
             return 0
     from catchctl.control import press_controller
     from catchctl.model.plant import ViscoelasticPlant
