@@ -7,6 +7,7 @@ input.
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Annotated, Any
 
@@ -27,7 +28,7 @@ from catchctl.runtime.materials_config import MaterialsConfig
 from catchctl.runtime.press_config import PressConfig
 from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 
-__all__ = ["app", "main", "user_errors"]
+__all__ = ["BLAS_THREAD_VARIABLES", "app", "main", "user_errors"]
 
 app = typer.Typer(
     name="catchctl",
@@ -43,6 +44,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
 
 def _version(value: bool) -> None:
     if value:
@@ -206,8 +208,18 @@ def _register_commands() -> None:
 _register_commands()
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
+"""Thread-pool sizes :func:`main` sets to 1 unless the user set them: catchctl's matrices
+are a few hundred numbers a side, too small for BLAS to gain from threads, and an idle
+pool's spinning cost a press ~0.5 s of CPU (docs/benchmarks.md, issue 14's fourth part)."""
+
+
 def main() -> None:
     """Console entry point."""
+    # before numpy is imported (nothing is, until a command needs it): the pools are
+    # sized when the BLAS library loads; batch workers inherit the setting
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
     try:
         app()
     except CatchctlError as exc:  # errors raised outside a command (e.g. callbacks)

@@ -120,3 +120,41 @@ def test_a_refused_calibrate_or_simulate_option_imports_no_numerics(argv, tmp_pa
     assert out["code"] == 2
     assert out["loaded"] == []
     assert list(tmp_path.iterdir()) == []
+
+
+_THREADS_PROBE = """
+import json, os, sys
+sys.argv = ["catchctl", "--version"]
+from catchctl import cli
+try:
+    cli.main()
+except SystemExit:
+    pass
+print(json.dumps({n: os.environ.get(n) for n in cli.BLAS_THREAD_VARIABLES}))
+print(json.dumps("numpy" in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("given", [None, "3"])
+def test_blas_pools_default_to_one_thread_and_a_users_setting_stays(given):
+    """The CLI sizes the BLAS pools before numpy loads, and only where the user did not."""
+    env = {k: v for k, v in os.environ.items() if k not in _THREAD_NAMES}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run(
+        [sys.executable, "-c", _THREADS_PROBE],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.splitlines()
+    values, numpy_loaded = json.loads(out[-2]), json.loads(out[-1])
+    assert values == {
+        "OPENBLAS_NUM_THREADS": given or "1",
+        "MKL_NUM_THREADS": "1",
+        "OMP_NUM_THREADS": "1",
+    }
+    assert not numpy_loaded  # so the setting reaches the BLAS library when it loads
+
+
+_THREAD_NAMES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
