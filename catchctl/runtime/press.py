@@ -64,7 +64,7 @@ from catchctl.units import UNITS
 if TYPE_CHECKING:
     import pandas as pd
 
-    from catchctl.analysis.press_report import PressTrace
+    from catchctl.analysis.press_trace import PressTrace
 
 __all__ = [
     "DEFAULT_GAINS",
@@ -371,7 +371,7 @@ class _Trace:
         return out
 
     def arrays(self) -> PressTrace:
-        from catchctl.analysis.press_report import PressTrace
+        from catchctl.analysis.press_trace import PressTrace
 
         f, c = self.frames, self.controls
         tri = TaxelTriangulation.of(self.yz)
@@ -729,7 +729,11 @@ def run_press(cfg: PressConfig) -> PressResult:
     trace = _Trace(station.info.taxels, controller, sensor)
     trace.frame_period_s = 1.0 / station.info.frame_rate_hz
     trace.crosstalk = crosstalk_fraction(p.device)
-    with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
+    from catchctl.analysis.report_worker import start_report_worker
+
+    # the report's matplotlib is imported, and the report drawn, by a child process
+    worker = start_report_worker()
+    with worker, RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
         trace.recorder = recorder
         progress = Progress(f"press {p.material.name}", cfg.duration_s) if cfg.progress else None
         try:
@@ -747,17 +751,16 @@ def run_press(cfg: PressConfig) -> PressResult:
                 progress.close()
         # a SIGTERM from here on waits until the log, report and summary are written
         with deferred_signals():
-            samples = trace.metrics(cfg.sample_times_s)
             title = f"press {p.material.name} ({run_id}), target {p.target:g} N, {cfg.profile}"
-            from catchctl.analysis.press_report import render_press_report
-
-            png = render_press_report(
+            worker.submit(
                 trace.arrays(), title, p.theta.to_dict(), cfg.sample_times_s, outcome.stop_reason
             )
+            samples = trace.metrics(cfg.sample_times_s)
+            result = _result(cfg, p, run_id, outcome, trace, samples)
+            png = worker.result()
             recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
             close_log(recorder, outcome)
             atomic_write_bytes(run_dir / "report.png", png)
-            result = _result(cfg, p, run_id, outcome, trace, samples)
             atomic_write_text(
                 run_dir / "summary.json", json.dumps(result.to_dict(), indent=2, default=float)
             )
