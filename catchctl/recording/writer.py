@@ -37,6 +37,7 @@ from catchctl.core.frames import SensorFrame
 from catchctl.core.station import StationInfo
 from catchctl.errors import InputError, SafetyStop
 from catchctl.recording import cdr, schemas
+from catchctl.recording.sink import MessageSink
 from catchctl.recording.station_record import encode_station
 from catchctl.units import UNIT_SYSTEM, UNITS
 
@@ -156,6 +157,9 @@ class RunRecorder:
         killed process can lose.
     extra_topics : mapping, optional
         Further topic → message type pairs (types from :data:`schemas.MSG_TYPES`).
+    sink : MessageSink, optional
+        Also handed every message as written (a live server,
+        :class:`catchctl.recording.live.LiveServer`).
 
     Notes
     -----
@@ -173,8 +177,10 @@ class RunRecorder:
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float = 1.0,
         extra_topics: Mapping[str, str] | None = None,
+        sink: MessageSink | None = None,
     ) -> None:
         self.path = Path(path)
+        self._sink = sink
         clash = _RESERVED_RUN_KEYS & set(metadata)
         if clash:
             raise ValueError(f"run metadata keys set by the recorder: {sorted(clash)}")
@@ -320,6 +326,9 @@ class RunRecorder:
             sequence=sequence & 0xFFFFFFFF,
         )
         channel.count += 1
+        if self._sink is not None:
+            name = channel.typename
+            self._sink.publish(channel.topic, name, schemas.message_definition(name), ns, data)
 
     def _after_write(self, t: float) -> None:
         if t > self._last_t:

@@ -51,6 +51,7 @@ from catchctl.identification.verdict import unmodelled_sensor_effects, verdict
 from catchctl.materials import resolve_material
 from catchctl.model.material import Material, Theta
 from catchctl.recording import schemas
+from catchctl.recording.live import LiveServer, live_server
 from catchctl.recording.reader import open_run
 from catchctl.recording.station_record import RecordedStation, decode_grid, decode_layout
 from catchctl.recording.writer import RunRecorder
@@ -65,6 +66,7 @@ from catchctl.runtime.calibration_file import (
     write_calibration,
 )
 from catchctl.runtime.engine import FrameList, close_log, run_plan
+from catchctl.runtime.live_options import check_live
 from catchctl.runtime.plans import excitation_plan
 from catchctl.runtime.plausible import check_material
 from catchctl.runtime.signals import deferred_signals
@@ -179,6 +181,7 @@ def _record_run(
     run_id: str,
     channel: str,
     progress: Progress | None,
+    live: LiveServer | None = None,
 ) -> RunData:
     run_dir = Path(cfg.out) / run_id
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -206,7 +209,7 @@ def _record_run(
     }
     if progress is not None:
         progress.segment(run_id)
-    with RunRecorder(path, meta, station=info) as rec:
+    with RunRecorder(path, meta, station=info, sink=live) as rec:
         frames = run_excitation(station, program, rec, progress)
     return RunData(
         run_id=run_id,
@@ -231,6 +234,7 @@ def _run_excitations(
     station: Station,
     want_field: bool,
     cal_path: Path,
+    live: LiveServer | None = None,
 ) -> list[RunData]:
     """Run ``cfg.runs`` excitation programs in turn on ``station``, each to its own log."""
     runs: list[RunData] = []
@@ -257,6 +261,7 @@ def _run_excitations(
                     run_id,
                     "field" if want_field else "face",
                     progress,
+                    live,
                 )
             )
     except KeyboardInterrupt as exc:
@@ -278,7 +283,11 @@ def _run_excitations(
 
 
 def _write_log(
-    path: Path, result: CalibrationResult, png: bytes | None, meta: dict[str, Any]
+    path: Path,
+    result: CalibrationResult,
+    png: bytes | None,
+    meta: dict[str, Any],
+    live: LiveServer | None = None,
 ) -> None:
     """The θ̂ log: θ̂(t) (at most ~2000 samples), the final θ̂ with its covariance, the
     summary as metadata and the figure as an attachment."""
@@ -287,7 +296,7 @@ def _write_log(
     if ident.batch is not None and np.all(np.isfinite(ident.batch.covariance)):
         cov = ident.batch.covariance
     pe_min = ident.pe.min_eig if ident.pe is not None else math.nan
-    with RunRecorder(path, meta) as rec:
+    with RunRecorder(path, meta, sink=live) as rec:
         th = ident.history_theta
         every = max(1, th.shape[0] // 2000)
         for k in range(0, th.shape[0], every):
@@ -511,9 +520,18 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
     """
     t_start = time.perf_counter()
     inputs = _checked_inputs(cfg)
+    name = f"catchctl calibrate {inputs.material.name}"
+    with live_server(check_live(cfg), name, announce=cfg.progress) as live:
+        return _calibrate(cfg, inputs, t_start, live)
+
+
+def _calibrate(
+    cfg: CalibrateConfig, inputs: _Inputs, t_start: float, live: LiveServer | None
+) -> CalibrationResult:
+    """:func:`calibrate` once its inputs are checked; every log also goes to ``live``."""
     material = inputs.material
     timings: dict[str, float] = {}
-    runs = _all_runs(cfg, inputs, timings)
+    runs = _all_runs(cfg, inputs, timings, live)
     t0 = time.perf_counter()
     ident, trustworthy, lines = _identify(cfg, inputs, runs)
     timings["identify_s"] = time.perf_counter() - t0
@@ -544,14 +562,16 @@ def calibrate(cfg: CalibrateConfig) -> CalibrationResult:
         "true_theta": true,
         "command_line": list(cfg.command_line),
     }
-    _write_log(cal_dir / "calibration.mcap", result, png, meta)
+    _write_log(cal_dir / "calibration.mcap", result, png, meta, live)
     if trustworthy or cfg.force:
         _write_calibration(result, inputs.calibration_path)
     timings["total_s"] = time.perf_counter() - t_start
     return result
 
 
-def _all_runs(cfg: CalibrateConfig, inputs: _Inputs, timings: dict[str, float]) -> list[RunData]:
+def _all_runs(
+    cfg: CalibrateConfig, inputs: _Inputs, timings: dict[str, float], live: LiveServer | None
+) -> list[RunData]:
     """The excitation runs recorded now (timed as ``runs_s``), then the replayed ones."""
     runs: list[RunData] = []
     if cfg.runs > 0:
@@ -559,7 +579,7 @@ def _all_runs(cfg: CalibrateConfig, inputs: _Inputs, timings: dict[str, float]) 
         t0 = time.perf_counter()
         runs.extend(
             _run_excitations(
-                cfg, inputs.material, station, inputs.want_field, inputs.calibration_path
+                cfg, inputs.material, station, inputs.want_field, inputs.calibration_path, live
             )
         )
         timings["runs_s"] = time.perf_counter() - t0

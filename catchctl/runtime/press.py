@@ -35,10 +35,12 @@ from catchctl.materials import resolve_material
 from catchctl.model.material import Material, Theta
 from catchctl.model.templates import parse_template
 from catchctl.recording import schemas
+from catchctl.recording.live import live_server
 from catchctl.recording.writer import RunRecorder
 from catchctl.runtime.blas import single_blas_thread
 from catchctl.runtime.checks import check_float
 from catchctl.runtime.engine import RunOutcome, close_log
+from catchctl.runtime.live_options import check_live
 from catchctl.runtime.plausible import check_material, check_theta
 from catchctl.runtime.press_config import (
     DEFAULT_GAINS,
@@ -722,6 +724,7 @@ def run_press(cfg: PressConfig) -> PressResult:
     run_id = cfg.run_id or new_run_id(p.material.name, cfg.seed)
     run_dir = Path(cfg.out) / run_id
     metadata = _metadata(cfg, p, run_id)
+    live_at = check_live(cfg)  # None unless --live; checked again just before it binds
     _make_run_dir(run_dir)
     station, controller = p.station, p.controller
     threshold = activation_threshold(p.device)
@@ -733,7 +736,11 @@ def run_press(cfg: PressConfig) -> PressResult:
 
     # the report's matplotlib is imported, and the report drawn, by a child process
     worker = start_report_worker()
-    with worker, RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
+    with (
+        worker,
+        live_server(live_at, f"catchctl press {run_id}", announce=cfg.progress) as live,
+        RunRecorder(run_dir / "run.mcap", metadata, station=station.info, sink=live) as recorder,
+    ):
         trace.recorder = recorder
         progress = Progress(f"press {p.material.name}", cfg.duration_s) if cfg.progress else None
         try:
