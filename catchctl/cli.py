@@ -174,7 +174,7 @@ def _devices_check(values: dict[str, Any]) -> None:
     cfg = config_from_cli(DevicesCheckConfig, values)
     check_ranges(cfg)
     config = load_station_config(cfg.station)
-    require_hardware_sdks("devices check")
+    require_hardware_sdks("devices check", config)
     report = check_station(config, cfg.frames, cfg.move)
     typer.echo(health_report_text(report))
     if not report.ok:

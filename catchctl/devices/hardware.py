@@ -40,7 +40,7 @@ from catchctl.core.layouts import TaxelLayout
 from catchctl.core.station import CHANNEL_RESULTANT, CHANNEL_TAXELS, StationInfo
 from catchctl.devices.paxini import PaxiniTactile, TactileReading, resolve_layout
 from catchctl.devices.realman import RealmanArm
-from catchctl.devices.station_config import StationConfig
+from catchctl.devices.station_config import REALMAN_SDK_MODULE, StationConfig
 from catchctl.errors import CatchctlError, DeviceError, InputError, SafetyStop
 from catchctl.sensing.tare import activation
 
@@ -66,11 +66,14 @@ INSTALL_HARDWARE = (
 """How to install the extra: a checkout is installed editable, so its extra is too."""
 
 
-def require_hardware_sdks(purpose: str = "--device hardware") -> None:
+def require_hardware_sdks(
+    purpose: str = "--device hardware", config: StationConfig | None = None
+) -> None:
     """Check that the hardware SDKs are installed, without importing them.
 
     ``purpose`` names what needs them in the message (``--device hardware``,
-    ``devices check``).
+    ``devices check``). With the station's ``config``, an arm whose ``[arm] sdk_module``
+    is not Realman's SDK (the virtual rig's stand-in) does not need ``robotic-arm``.
 
     Raises
     ------
@@ -78,7 +81,10 @@ def require_hardware_sdks(purpose: str = "--device hardware") -> None:
         One line naming the extra to install and the missing packages.
     """
     missing = []
-    for module, package in HARDWARE_SDKS.items():
+    sdks = dict(HARDWARE_SDKS)
+    if config is not None and config.arm.sdk_module != REALMAN_SDK_MODULE:
+        del sdks["Robotic_Arm"]
+    for module, package in sdks.items():
         try:
             found = importlib.util.find_spec(module) is not None
         except (ImportError, ValueError):
@@ -122,7 +128,7 @@ class HardwareStation:
     ) -> None:
         self.config = config
         if tactile is None or arm is None:
-            require_hardware_sdks()
+            require_hardware_sdks(config=config)
         self.layout = resolve_layout(config.tactile.sensor_model, layout)
         self.tactile = (
             tactile if tactile is not None else PaxiniTactile(config.tactile, self.layout)
@@ -422,7 +428,7 @@ def check_station(
     if n_frames < 2:
         raise InputError(f"n_frames must be at least 2, got {n_frames}")
     if tactile is None or arm is None:
-        require_hardware_sdks()
+        require_hardware_sdks(config=config)
     tc, ac = config.tactile, config.arm
     report = HealthReport(
         station=f"{config.name} ({config.source})",

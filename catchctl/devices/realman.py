@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from catchctl.devices.safety import SafetyLimits
-from catchctl.devices.station_config import ArmConfig
+from catchctl.devices.station_config import REALMAN_SDK_MODULE, ArmConfig
 from catchctl.errors import DeviceError, InputError
 
 __all__ = [
@@ -51,7 +51,7 @@ __all__ = [
     "load_sdk",
 ]
 
-SDK_MODULE = "Robotic_Arm.rm_robot_interface"
+SDK_MODULE = REALMAN_SDK_MODULE
 
 RETURN_CODES: dict[int, str] = {
     0: "success",
@@ -82,8 +82,11 @@ def check_return(code: Any, action: str) -> None:
         raise DeviceError(f"arm: {action} failed: {describe_return_code(c)} (return code {c})")
 
 
-def load_sdk() -> Any:
+def load_sdk(module: str = SDK_MODULE) -> Any:
     """Import the Realman SDK module (loads its native library).
+
+    ``module`` is the station file's ``[arm] sdk_module``: the SDK itself unless the
+    station is the virtual rig, whose stand-in speaks the controller's JSON protocol.
 
     Raises
     ------
@@ -91,8 +94,12 @@ def load_sdk() -> Any:
         If the package is not installed, or its native library does not load.
     """
     try:
-        return importlib.import_module(SDK_MODULE)
+        return importlib.import_module(module)
     except ImportError:
+        if module != SDK_MODULE:
+            raise DeviceError(
+                f"the arm SDK module '{module}' ([arm] sdk_module) cannot be imported"
+            ) from None
         raise DeviceError(
             "the Realman SDK is not installed (missing: robotic-arm): "
             'pip install -e ".[hardware]" in a checkout '
@@ -245,7 +252,7 @@ class RealmanArm:
         """Open the controller connection and select the tool frame."""
         if self.connected:
             return
-        sdk = self._sdk if self._sdk is not None else load_sdk()
+        sdk = self._sdk if self._sdk is not None else load_sdk(self.config.sdk_module)
         self._sdk = sdk
         cfg = self.config
         arm = sdk.RoboticArm(sdk.rm_thread_mode_e.RM_TRIPLE_MODE_E)

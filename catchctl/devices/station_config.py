@@ -31,6 +31,7 @@ __all__ = [
     "CANFD_PERIOD_MIN_S",
     "EE_DEPTH_SOURCES",
     "HIGH_FOLLOW_PERIOD_MAX_S",
+    "REALMAN_SDK_MODULE",
     "ArmConfig",
     "StationConfig",
     "TactileConfig",
@@ -50,6 +51,9 @@ EE_DEPTH_SOURCES = ("auto", "state", "command")
 CANFD_PERIOD_MIN_S = 0.002
 HIGH_FOLLOW_PERIOD_MAX_S = 0.010
 CANFD_PERIOD_MAX_S = 0.100
+
+REALMAN_SDK_MODULE = "Robotic_Arm.rm_robot_interface"
+"""The Realman SDK's module (PyPI ``robotic-arm``), the default ``[arm] sdk_module``."""
 
 
 @dataclass(frozen=True)
@@ -149,6 +153,10 @@ class ArmConfig:
         the commanded depth, or "auto" (state if a read takes under 30 % of the period).
     tool : ToolFrame or None
         The controller's tool frame to select at stage.
+    sdk_module : str
+        The module that offers the SDK's ``RoboticArm`` API: Realman's
+        ``Robotic_Arm.rm_robot_interface`` on a real rig; the virtual rig's station file
+        names its stand-in (:mod:`catchctl.devices.emulation.realman_link`).
     """
 
     ip: str
@@ -161,6 +169,7 @@ class ArmConfig:
     high_follow: bool = True
     ee_depth_source: str = "auto"
     tool: ToolFrame | None = None
+    sdk_module: str = REALMAN_SDK_MODULE
 
 
 @dataclass(frozen=True)
@@ -378,6 +387,7 @@ def _parse_arm(source: str, data: Any) -> ArmConfig:
         )
     source_ = t.take("ee_depth_source", _choice(EE_DEPTH_SOURCES), "auto")
     tool = t.take("tool", lambda tt, k, v: _parse_tool(source, v), None)
+    sdk_module = t.take("sdk_module", _string, REALMAN_SDK_MODULE)
     t.finish()
     return ArmConfig(
         ip=ip,
@@ -390,6 +400,7 @@ def _parse_arm(source: str, data: Any) -> ArmConfig:
         high_follow=follow,
         ee_depth_source=source_,
         tool=tool,
+        sdk_module=sdk_module,
     )
 
 

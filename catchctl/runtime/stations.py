@@ -55,8 +55,9 @@ def make_station(
         from catchctl.devices.hardware import HardwareStation, require_hardware_sdks
         from catchctl.devices.station_config import load_station_config
 
-        require_hardware_sdks()
-        return HardwareStation(load_station_config(station_file))
+        config = load_station_config(station_file)
+        require_hardware_sdks(config=config)  # the virtual rig's arm needs no robotic-arm
+        return HardwareStation(config)
     raise InputError(f"unknown device {device!r}: use one of {', '.join(DEVICES)}")
 
 
