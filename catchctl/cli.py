@@ -198,10 +198,12 @@ def _register_commands() -> None:
     from catchctl.commands.batch import batch_cmd
     from catchctl.commands.calibrate import EXAMPLES as CALIBRATE
     from catchctl.commands.calibrate import calibrate_cmd
+    from catchctl.commands.rig import rig_app
 
     app.command("calibrate", **command_kwargs(*CALIBRATE))(calibrate_cmd)
     app.command("analyze", **command_kwargs(*ANALYZE))(analyze_cmd)
     app.command("batch", **command_kwargs(*BATCH))(batch_cmd)
+    app.add_typer(rig_app, name="rig")
 
 
 _register_commands()

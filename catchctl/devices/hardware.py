@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,6 +58,10 @@ HARDWARE_SDKS: dict[str, str] = {"paxini_sdk": "paxini-sdk", "Robotic_Arm": "rob
 """Import name → PyPI package of the SDKs the ``hardware`` extra installs."""
 
 _FAULT_POLL_S = 0.005
+# The servo and reader threads share the GIL with the run loop; at Python's default 5 ms
+# switch interval a busy loop delays each of their wake-ups by up to 5 ms, and a servo
+# tick has several (measured on the virtual rig: sends every ~40 ms instead of 10 ms).
+_SWITCH_INTERVAL_S = 0.0005
 
 
 INSTALL_HARDWARE = (
@@ -140,6 +145,7 @@ class HardwareStation:
         self._index0 = 0
         self._staged = False
         self._stopped = True
+        self._switch_interval: float | None = None  # Python's, while staged
 
     # ---- protocol -------------------------------------------------------------------
 
@@ -199,6 +205,9 @@ class HardwareStation:
             raise DeviceError(f"staging the hardware failed: {exc}") from exc
         self._staged = True
         self._stopped = False
+        if self._switch_interval is None:
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_interval, _SWITCH_INTERVAL_S))
         self.tactile.take_latest()
         self._index0 = self.tactile.stats.frames
         self._t0 = time.monotonic()
@@ -223,6 +232,9 @@ class HardwareStation:
             self._staged = False
             self.tactile.close()
             self.arm.disconnect()
+            if self._switch_interval is not None:
+                sys.setswitchinterval(self._switch_interval)
+                self._switch_interval = None
 
     def now(self) -> float:
         """Seconds since the end of stage (``time.monotonic``)."""

@@ -1,0 +1,245 @@
+"""The virtual rig: the plant behind an emulated PaXini board and Realman controller.
+
+:class:`VirtualRig` runs three threads on this machine:
+
+- the **plant** (the simulator's :class:`~catchctl.model.plant.ViscoelasticPlant` and
+  sensor model, via :class:`~catchctl.devices.simulator.SimulatedStation`) integrated to
+  wall-clock time, indented to the depth of the arm's current pose below first contact;
+- the **board** (:class:`~catchctl.devices.emulation.paxini_board.HighSpeedBoardEmulator`
+  on a pty) pushing frames at the configured rate, whose counts are the plant's
+  noise-free taxel forces quantised at ``newtons_per_count`` (board order, on a baseline
+  of :data:`BASELINE_COUNTS`) and whose resultant channel is the plant's total force
+  quantised the same way (plus what taxel faults change);
+- the **arm controller** (:class:`~catchctl.devices.emulation.arm_controller.ArmControllerEmulator`
+  on 127.0.0.1).
+
+:meth:`VirtualRig.station_toml` is a station file pointing the real drivers at them.
+The transport adds to a press what a rig's does: the board's quantisation (0.1 N per
+count, half a count of error on each channel), the frame clock (frames at the board's
+rate, read when they arrive rather than at the plant's step) and the servo's period.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from catchctl.core.commands import DepthCommand
+from catchctl.devices.emulation.arm_controller import ArmControllerEmulator
+from catchctl.devices.emulation.faults import FaultPlan, FaultState
+from catchctl.devices.emulation.paxini_board import HighSpeedBoardEmulator
+from catchctl.devices.paxini import taxel_order
+from catchctl.devices.realman import PressGeometry
+from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
+from catchctl.model.material import Material
+from catchctl.model.templates import Template
+
+__all__ = ["BASELINE_COUNTS", "RIG_WATCHDOG_S", "RigSettings", "VirtualRig"]
+
+BASELINE_COUNTS = 3
+"""Counts every taxel reads at no load (what zeroing at stage removes)."""
+
+RIG_WATCHDOG_S = 0.25
+"""The virtual station's watchdog, s (a rig's default is 0.1 s)."""
+
+_APPROACH_POSE = (0.300, 0.0, 0.250, 3.14159, 0.0, 0.0)  # m, rad: above the sample
+_PHYSICS_SLICE_S = 0.002  # how often the plant catches up with the wall clock
+
+
+@dataclass(frozen=True)
+class RigSettings:
+    """What the virtual rig is built with.
+
+    Attributes
+    ----------
+    template : Template
+        The fingertip's shape (the plant's indenter).
+    frame_rate_hz : float
+        The board's auto-push rate.
+    newtons_per_count : float
+        The board's force quantum, N.
+    plant_dt_s : float
+        Plant step; 2 ms by default so that the plant keeps up with the clock on a
+        loaded machine.
+    contact_distance_mm : float
+        Approach pose to first contact, mm. 0 by default: a press on the simulator
+        starts at first contact, and so does one on the virtual rig.
+    canfd_period_s : float
+        The servo's period, s.
+    """
+
+    template: Template
+    frame_rate_hz: float = 60.0
+    newtons_per_count: float = 0.1
+    plant_dt_s: float = 2e-3
+    contact_distance_mm: float = 0.0
+    canfd_period_s: float = 0.010
+
+
+class VirtualRig:
+    """The plant, an emulated board and an emulated arm controller.
+
+    Parameters
+    ----------
+    material : Material
+        The sample.
+    settings : RigSettings
+        Fingertip, rates, quanta.
+    faults : FaultPlan, optional
+        The fault model; None for a healthy rig.
+    clients : int
+        Stop by itself once this many arm clients have come and gone (0: never).
+
+    Attributes
+    ----------
+    max_lag_s : float
+        Largest lag of the plant behind the wall clock seen, s.
+    finished : threading.Event
+        Set when the rig has stopped by itself (clients gone, or closed).
+    """
+
+    def __init__(
+        self,
+        material: Material,
+        settings: RigSettings,
+        faults: FaultPlan | None = None,
+        *,
+        clients: int = 0,
+    ) -> None:
+        self.material = material
+        self.settings = s = settings
+        self.fault_plan = faults
+        self.faults = FaultState(faults)
+        self.clients = clients
+        self.finished = threading.Event()
+        self.max_lag_s = 0.0
+        self.sim = SimulatedStation(material, SimulatorConfig(template=s.template, dt=s.plant_dt_s))
+        self.layout = self.sim.info.taxels
+        assert self.layout is not None
+        self._board_of_layout = taxel_order(self.layout.indices, self.layout.count)
+        self.geometry = PressGeometry(
+            [*(1000.0 * p for p in _APPROACH_POSE[:3]), *_APPROACH_POSE[3:]],
+            (0.0, 0.0, -1.0),
+            s.contact_distance_mm,
+        )
+        self._resultant_counts = 0
+        self._stop = threading.Event()
+        self.board = HighSpeedBoardEmulator(
+            self.layout.count,
+            rate_hz=s.frame_rate_hz,
+            baseline=BASELINE_COUNTS,
+            resultant_counts=lambda load: self._resultant_counts,
+            push_filter=self.faults.push_action,
+        )
+        self.arm = ArmControllerEmulator(
+            _APPROACH_POSE, self.faults, on_client_gone=self._client_gone
+        )
+        # the plant's kernels load (or compile) on their first free and first contact
+        # steps: not on the rig's clock
+        self.sim.stage()
+        self.sim.wait_until(2 * s.plant_dt_s)
+        self.sim.command(DepthCommand(1.0))
+        self.sim.wait_until(4 * s.plant_dt_s)
+        self.sim.stage()
+        self._t_start = time.monotonic()
+        self._physics = threading.Thread(target=self._run_plant, name="rig-plant", daemon=True)
+        self._physics.start()
+
+    # ---- public ---------------------------------------------------------------------
+
+    def station_toml(self, name: str = "virtual-rig") -> str:
+        """A station file for the real drivers, pointing at this rig's pty and socket."""
+        s, lim = self.settings, self.material.limits
+        pose = ", ".join(
+            f"{v:.6g}" for v in (*(1000.0 * p for p in _APPROACH_POSE[:3]), *_APPROACH_POSE[3:])
+        )
+        return "\n".join(
+            [
+                "# Written by `catchctl rig emulate`: the virtual rig on this machine.",
+                f'name = "{name}"',
+                "",
+                "[tactile]",
+                f'port = "{self.board.port}"',
+                'board = "high-speed"',
+                f"frame_rate_hz = {s.frame_rate_hz}",
+                f"newtons_per_count = {s.newtons_per_count}",
+                "timeout_s = 0.25",
+                "zero_frames = 30",
+                "",
+                "[arm]",
+                'ip = "127.0.0.1"',
+                f"port = {self.arm.port}",
+                f"approach_pose = [{pose}]",
+                "press_axis = [0.0, 0.0, -1.0]",
+                f"contact_distance_mm = {s.contact_distance_mm}",
+                f"canfd_period_s = {s.canfd_period_s}",
+                'ee_depth_source = "auto"',
+                'sdk_module = "catchctl.devices.emulation.realman_link"',
+                "",
+                "[limits]",
+                f"max_force_n = {lim.max_force_n}",
+                f"max_depth_mm = {lim.max_depth_mm}",
+                "# the rig's plant shares this machine's CPU with the run: the watchdog and",
+                "# the frames allowed missing span 0.25 s (a rig's defaults: 0.1 s, 2 frames)",
+                f"watchdog_s = {RIG_WATCHDOG_S}",
+                f"max_missed_frames = {round(RIG_WATCHDOG_S * s.frame_rate_hz)}",
+                "",
+            ]
+        )
+
+    def write_station(self, path: str | Path) -> Path:
+        """Write :meth:`station_toml` to ``path``."""
+        p = Path(path)
+        p.write_text(self.station_toml(), encoding="utf-8")
+        return p
+
+    def depth_mm(self) -> float:
+        """The arm's depth below first contact now, mm."""
+        pose = self.arm.pose()
+        return self.geometry.depth_mm(np.asarray(pose[:3]) * 1000.0)
+
+    def close(self) -> None:
+        """Stop the plant, close the pty and the socket; safe to call twice."""
+        self._stop.set()
+        if self._physics is not threading.current_thread():
+            self._physics.join(timeout=2.0)
+        self.board.close()
+        self.arm.close()
+        self.finished.set()
+
+    def __enter__(self) -> VirtualRig:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    # ---- internals ------------------------------------------------------------------
+
+    def _client_gone(self, n: int) -> None:
+        if self.clients and n >= self.clients:
+            self._stop.set()
+            self.finished.set()
+
+    def _run_plant(self) -> None:
+        npc = self.settings.newtons_per_count
+        while not self._stop.is_set():
+            now = time.monotonic()
+            t = now - self._t_start
+            self.sim.command(DepthCommand(max(0.0, self.depth_mm())))
+            self.sim.wait_until(t)
+            self.max_lag_s = max(self.max_lag_s, time.monotonic() - self._t_start - t)
+            force = np.maximum(self.sim.sensor.taxel_forces(self.sim.plant.traction), 0.0)
+            clean = np.empty(self.layout.count, dtype=np.int64)
+            clean[self._board_of_layout] = BASELINE_COUNTS + np.rint(force / npc).astype(np.int64)
+            clean = np.clip(clean, 0, 255)
+            faulty = self.faults.counts(now, clean)
+            self._resultant_counts = int(np.rint(force.sum() / npc) + (faulty - clean).sum())
+            self.board.set_load(faulty)
+            if self.faults.disconnected("tactile", now) and not self.board.closed:
+                self.board.disconnect()
+            self._stop.wait(_PHYSICS_SLICE_S)
