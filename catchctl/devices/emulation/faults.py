@@ -9,6 +9,7 @@ arm's first pass-through command (the end of ``stage``), so zeroing is never hit
 .. code-block:: toml
 
     duration_s = 20.0              # the run the times refer to
+    seed = 0                       # seeds the rates' draws
 
     [dropped_frames]               # auto-push frames not sent
     rate = 0.05                    # drop events per frame (probability)
@@ -44,8 +45,6 @@ arm's first pass-through command (the end of ``stage``), so zeroing is never hit
     [disconnect]                   # the device goes away at at_s
     device = "tactile"             # or "arm"
     at_s = 4.0
-
-    seed = 0                       # seeds the rates' draws
 """
 
 from __future__ import annotations
