@@ -99,6 +99,9 @@ class VirtualRig:
     ----------
     max_lag_s : float
         Largest lag of the plant behind the wall clock seen, s.
+    peak_force_n, peak_depth_mm : float
+        Largest true resultant force (N) and depth below first contact (mm) the plant
+        has seen: what no fault may push above the limits.
     finished : threading.Event
         Set when the rig has stopped by itself (clients gone, or closed).
     """
@@ -118,6 +121,8 @@ class VirtualRig:
         self.clients = clients
         self.finished = threading.Event()
         self.max_lag_s = 0.0
+        self.peak_force_n = 0.0
+        self.peak_depth_mm = 0.0
         self.sim = SimulatedStation(material, SimulatorConfig(template=s.template, dt=s.plant_dt_s))
         self.layout = self.sim.info.taxels
         assert self.layout is not None
@@ -230,10 +235,13 @@ class VirtualRig:
         while not self._stop.is_set():
             now = time.monotonic()
             t = now - self._t_start
-            self.sim.command(DepthCommand(max(0.0, self.depth_mm())))
+            depth = self.depth_mm()
+            self.peak_depth_mm = max(self.peak_depth_mm, depth)
+            self.sim.command(DepthCommand(max(0.0, depth)))
             self.sim.wait_until(t)
             self.max_lag_s = max(self.max_lag_s, time.monotonic() - self._t_start - t)
             force = np.maximum(self.sim.sensor.taxel_forces(self.sim.plant.traction), 0.0)
+            self.peak_force_n = max(self.peak_force_n, self.sim.plant.resultant_force())
             clean = np.empty(self.layout.count, dtype=np.int64)
             clean[self._board_of_layout] = BASELINE_COUNTS + np.rint(force / npc).astype(np.int64)
             clean = np.clip(clean, 0, 255)
