@@ -537,7 +537,6 @@ class _Press:
     controller: PressController
     device: Any
     station: GuardedStation
-    new_controller: Any = None  # builds another controller like ``controller``
 
 
 def _material_for(cfg: PressConfig) -> Material:
@@ -623,9 +622,6 @@ def _prepare(cfg: PressConfig) -> _Press:
         controller=controller,
         device=device,
         station=station,
-        new_controller=lambda: _controller(
-            material, theta, theta_source, template, gains, targets, layer
-        ),
     )
 
 
@@ -713,22 +709,22 @@ def _result(
     )
 
 
-@single_blas_thread
-def _warm_kernels(p: _Press) -> None:
+def _warm_kernels(cfg: PressConfig) -> None:
     """Load the controller's compiled kernels before a rig's clock starts.
 
     A rig's time runs from stage: left to the first control steps, loading them (~0.1 s)
-    trips the 0.1 s watchdog. Another controller like it presses the simulator through
-    first contact (the kernels of contact load then too), 1.5 s of station time.
+    trips the 0.1 s watchdog. Another controller like the run's (from the same checks;
+    its station is never staged) presses the simulator through first contact, where the
+    kernels of contact load too: 1.5 s of station time.
     """
     from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
 
+    p = _prepare(cfg)
     sim = SimulatedStation(p.material, SimulatorConfig(template=p.template))
-    controller = p.new_controller()
-    controller.use_frame_period(1.0 / p.device.info.frame_rate_hz)
-    run_press_loop(guarded(sim, p.material), controller, 1.5)
+    run_press_loop(guarded(sim, p.material), p.controller, 1.5)
 
 
+@single_blas_thread
 def run_press(cfg: PressConfig) -> PressResult:
     """Run one press and write its folder. Everything is checked before anything moves.
 
@@ -749,7 +745,7 @@ def run_press(cfg: PressConfig) -> PressResult:
     trace.frame_period_s = 1.0 / station.info.frame_rate_hz
     trace.crosstalk = crosstalk_fraction(p.device)
     if cfg.device == "hardware":
-        _warm_kernels(p)
+        _warm_kernels(cfg)
     with RunRecorder(run_dir / "run.mcap", metadata, station=station.info) as recorder:
         trace.recorder = recorder
         progress = Progress(f"press {p.material.name}", cfg.duration_s) if cfg.progress else None
