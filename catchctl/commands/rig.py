@@ -89,7 +89,7 @@ def emulate_cmd(
     """Start a virtual rig, write its station file, run until stopped or its clients go.
 
     The board is a pseudo-terminal, the arm controller listens on 127.0.0.1; point
-    ``catchctl devices check`` and ``catchctl press --device hardware`` at the station file.
+    `catchctl devices check` and `catchctl press --device hardware` at the station file.
     """
     from catchctl.devices.emulation.faults import load_fault_plan
     from catchctl.devices.emulation.rig import RigSettings, VirtualRig
