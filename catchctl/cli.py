@@ -176,7 +176,7 @@ def _devices_check(values: dict[str, Any]) -> None:
     cfg = config_from_cli(DevicesCheckConfig, values)
     check_ranges(cfg)
     config = load_station_config(cfg.station)
-    require_hardware_sdks("devices check")
+    require_hardware_sdks("devices check", config)
     report = check_station(config, cfg.frames, cfg.move)
     typer.echo(health_report_text(report))
     if not report.ok:
@@ -200,10 +200,12 @@ def _register_commands() -> None:
     from catchctl.commands.batch import batch_cmd
     from catchctl.commands.calibrate import EXAMPLES as CALIBRATE
     from catchctl.commands.calibrate import calibrate_cmd
+    from catchctl.commands.rig import rig_app
 
     app.command("calibrate", **command_kwargs(*CALIBRATE))(calibrate_cmd)
     app.command("analyze", **command_kwargs(*ANALYZE))(analyze_cmd)
     app.command("batch", **command_kwargs(*BATCH))(batch_cmd)
+    app.add_typer(rig_app, name="rig")
 
 
 _register_commands()
