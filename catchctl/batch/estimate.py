@@ -7,7 +7,11 @@ the plan's own settings through the batch's own task (:func:`~catchctl.batch.tas
 execute_run`): for the first material of each kind two lengths, which separate the cost
 of a run's set-up and report from its cost per second of station time, then one length
 for every other material. Each run of the plan costs ``fixed + per_second(material) ·
-duration`` (a calibration: the fixed cost once per excitation run).
+duration`` (a calibration: the fixed cost once per excitation run). The plan's
+analysis is timed on the probes' own press logs, on one and on all of them, which
+separates its fixed cost (imports, figures, statistics) from its cost per log: the
+analysis of the small test batch had been estimated at 3.6 s from a constant and took
+0.8 s (2026-12-24), which put the whole estimate at twice the batch.
 
 The probes are timed in CPU seconds, which measure a run's own work whatever else the
 machine does; a batch run's wall time is that work divided by the share of a core its
@@ -27,6 +31,7 @@ would need the replayed logs (both keep :func:`~catchctl.batch.plan.estimate_wal
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import os
 import resource
 import subprocess
@@ -79,6 +84,9 @@ class Measurement:
         The CPUs this process may use.
     probing_s : float
         Wall time the measurement itself took, s.
+    analyze_s : tuple of float or None
+        CPU time of the analysis: fixed, and per press log it reads, s (timed on the
+        probes' own logs); None when the plan has no analysis or no probe log.
     """
 
     fixed_s: dict[str, float]
@@ -87,9 +95,17 @@ class Measurement:
     other_load: float
     cores: int
     probing_s: float
+    analyze_s: tuple[float, float] | None = None
 
     def run_wall_s(self, run: RunSpec, jobs: int) -> float | None:
         """Estimated wall time of ``run`` on one of ``jobs`` workers, or None if unmeasured."""
+        if run.kind == "analyze":
+            if self.analyze_s is None:
+                return None
+            fixed, per_log = self.analyze_s
+            # the analysis runs last, alone
+            cpu = fixed + per_log * len(run.params.get("inputs", ()))
+            return cpu / core_share(1, self.cores, self.other_load)
         key = (run.kind, str(run.material))
         if key not in self.per_s:
             return None
@@ -146,6 +162,13 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
             firsts.setdefault((r.kind, str(r.material)), r)
     from catchctl.batch.runner import default_jobs
 
+    # what a batch worker has imported (warm.py), before the window the other load is read
+    # off: with matplotlib imported, a press draws its report in-process, as in a worker,
+    # not in a report child whose work the probe's CPU time would miss and whose wait
+    # would read as other load
+    for kind in dict.fromkeys(k for k, _ in firsts):
+        for name in WORKER_MODULES.get(kind, ()):
+            importlib.import_module(name)
     t_start = time.perf_counter()
     busy_start = _busy_jiffies()
     cores = default_jobs()
@@ -156,7 +179,8 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
             f"measuring: {len(firsts)} short run(s) of this plan, one per kind and material, "
             "to estimate its wall time on this machine"
         )
-    fixed, per_s, startup, cpu_total = _probe(firsts)
+    analysis = next((r for r in plan.runs if r.kind == "analyze"), None)
+    fixed, per_s, startup, cpu_total, analyze_s = _probe(firsts, analysis)
     # the other load is read off the probes' own window: their CPU over their wall time,
     # and what the machine's CPU counters say the rest of it did meanwhile
     other = _other_load(
@@ -165,18 +189,26 @@ def measure_plan(plan: Plan, echo: Callable[[str], None] | None = None) -> Measu
     # a worker is a fresh interpreter: it pays every import the probes, run in this
     # already warm process, did not (the first probe only sees what was still missing)
     startup = max(startup, _fresh_worker_cpu_s(firsts))
-    return Measurement(fixed, per_s, startup, other, cores, time.perf_counter() - t_start)
+    return Measurement(
+        fixed, per_s, startup, other, cores, time.perf_counter() - t_start, analyze_s
+    )
 
 
 def _probe(
     firsts: dict[tuple[str, str], RunSpec],
-) -> tuple[dict[str, float], dict[tuple[str, str], float], float, float]:
+    analysis: RunSpec | None = None,
+) -> tuple[
+    dict[str, float], dict[tuple[str, str], float], float, float, tuple[float, float] | None
+]:
     """Run the probes: fixed CPU s per kind, CPU s per station s per kind and material,
-    the imports the first probe paid, and the probes' CPU s in all."""
+    the imports the first probe paid, the probes' CPU s in all, and the analysis's CPU s
+    (fixed, per log) timed on the probes' press logs."""
     fixed: dict[str, float] = {}
     per_s: dict[tuple[str, str], float] = {}
     startup = 0.0
     cpu_total = 0.0
+    analyze_s = None
+    press_probes: list[str] = []
     with tempfile.TemporaryDirectory(prefix="catchctl-estimate-") as tmp:
         out = Path(tmp)
         n = 0
@@ -185,8 +217,11 @@ def _probe(
         def timed(r: RunSpec, length: float) -> float:
             nonlocal n, cpu_total
             n += 1
-            cpu = _timed(_probe_spec(r, out, n, length))
+            spec = _probe_spec(r, out, n, length)
+            cpu = _timed(spec)
             cpu_total += cpu
+            if r.kind == "press":
+                press_probes.append(spec["run_id"])
             return cpu
 
         for kind, (short, long) in PROBE_S.items():
@@ -204,7 +239,42 @@ def _probe(
                 else:
                     t_long = timed(r, long)
                 per_s[(kind, str(r.material))] = max(0.0, (t_long - fixed[kind]) / long)
-    return fixed, per_s, startup, cpu_total
+        if analysis is not None and press_probes:
+            analyze_s, cpu = _time_analysis(analysis, out, press_probes)
+            cpu_total += cpu
+    return fixed, per_s, startup, cpu_total, analyze_s
+
+
+def _time_analysis(
+    analysis: RunSpec, out: Path, logs: list[str]
+) -> tuple[tuple[float, float], float]:
+    """The plan's analysis (its figures and statistics) on one of the probes' press logs
+    and on all of them: ``((fixed, per log), CPU s spent)``.
+
+    The probes are shorter than the plan's presses: the analysis samples them at as many
+    times as the plan's, spread over the shortest probe, so that it does the same work
+    per log.
+    """
+    short = min(PROBE_S["press"])
+    n_times = max(1, len(analysis.params.get("sample_times_s", ())))
+    times = [round(short * (i + 1) / n_times, 6) for i in range(n_times)]
+
+    def timed(inputs: list[str], tag: str) -> float:
+        spec = analysis.to_dict(out)
+        spec["run_id"] = f"probe-{tag}-{analysis.run_id}"
+        spec["params"] = {**spec["params"], "inputs": inputs, "sample_times_s": times}
+        spec.pop("inputs_complete", None)
+        return _timed(spec)
+
+    # the first analysis of the process pays its imports (statsmodels), as the batch's
+    # does: that stays in the fixed cost, and one log is timed again for the slope
+    first = timed(logs[:1], "first")
+    if len(logs) < 2:
+        return (first, 0.0), first
+    every = timed(logs, "all")
+    one = timed(logs[:1], "one")
+    per_log = max(0.0, (every - one) / (len(logs) - 1))
+    return (max(0.0, first - per_log), per_log), first + every + one
 
 
 def _fresh_worker_cpu_s(firsts: dict[tuple[str, str], RunSpec]) -> float:
