@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,7 +41,7 @@ from catchctl.core.layouts import TaxelLayout
 from catchctl.core.station import CHANNEL_RESULTANT, CHANNEL_TAXELS, StationInfo
 from catchctl.devices.paxini import PaxiniTactile, TactileReading, resolve_layout
 from catchctl.devices.realman import RealmanArm
-from catchctl.devices.station_config import StationConfig
+from catchctl.devices.station_config import REALMAN_SDK_MODULE, StationConfig
 from catchctl.errors import CatchctlError, DeviceError, InputError, SafetyStop
 from catchctl.sensing.tare import activation
 
@@ -57,6 +58,10 @@ HARDWARE_SDKS: dict[str, str] = {"paxini_sdk": "paxini-sdk", "Robotic_Arm": "rob
 """Import name → PyPI package of the SDKs the ``hardware`` extra installs."""
 
 _FAULT_POLL_S = 0.005
+# The servo and reader threads share the GIL with the run loop; at Python's default 5 ms
+# switch interval a busy loop delays each of their wake-ups by up to 5 ms, and a servo
+# tick has several (measured on the virtual rig: sends every ~40 ms instead of 10 ms).
+_SWITCH_INTERVAL_S = 0.0005
 
 
 INSTALL_HARDWARE = (
@@ -66,11 +71,14 @@ INSTALL_HARDWARE = (
 """How to install the extra: a checkout is installed editable, so its extra is too."""
 
 
-def require_hardware_sdks(purpose: str = "--device hardware") -> None:
+def require_hardware_sdks(
+    purpose: str = "--device hardware", config: StationConfig | None = None
+) -> None:
     """Check that the hardware SDKs are installed, without importing them.
 
     ``purpose`` names what needs them in the message (``--device hardware``,
-    ``devices check``).
+    ``devices check``). With the station's ``config``, an arm whose ``[arm] sdk_module``
+    is not Realman's SDK (the virtual rig's stand-in) does not need ``robotic-arm``.
 
     Raises
     ------
@@ -78,7 +86,10 @@ def require_hardware_sdks(purpose: str = "--device hardware") -> None:
         One line naming the extra to install and the missing packages.
     """
     missing = []
-    for module, package in HARDWARE_SDKS.items():
+    sdks = dict(HARDWARE_SDKS)
+    if config is not None and config.arm.sdk_module != REALMAN_SDK_MODULE:
+        del sdks["Robotic_Arm"]
+    for module, package in sdks.items():
         try:
             found = importlib.util.find_spec(module) is not None
         except (ImportError, ValueError):
@@ -122,7 +133,7 @@ class HardwareStation:
     ) -> None:
         self.config = config
         if tactile is None or arm is None:
-            require_hardware_sdks()
+            require_hardware_sdks(config=config)
         self.layout = resolve_layout(config.tactile.sensor_model, layout)
         self.tactile = (
             tactile if tactile is not None else PaxiniTactile(config.tactile, self.layout)
@@ -134,6 +145,7 @@ class HardwareStation:
         self._index0 = 0
         self._staged = False
         self._stopped = True
+        self._switch_interval: float | None = None  # Python's, while staged
 
     # ---- protocol -------------------------------------------------------------------
 
@@ -193,6 +205,9 @@ class HardwareStation:
             raise DeviceError(f"staging the hardware failed: {exc}") from exc
         self._staged = True
         self._stopped = False
+        if self._switch_interval is None:
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_interval, _SWITCH_INTERVAL_S))
         self.tactile.take_latest()
         self._index0 = self.tactile.stats.frames
         self._t0 = time.monotonic()
@@ -217,6 +232,9 @@ class HardwareStation:
             self._staged = False
             self.tactile.close()
             self.arm.disconnect()
+            if self._switch_interval is not None:
+                sys.setswitchinterval(self._switch_interval)
+                self._switch_interval = None
 
     def now(self) -> float:
         """Seconds since the end of stage (``time.monotonic``)."""
@@ -422,7 +440,7 @@ def check_station(
     if n_frames < 2:
         raise InputError(f"n_frames must be at least 2, got {n_frames}")
     if tactile is None or arm is None:
-        require_hardware_sdks()
+        require_hardware_sdks(config=config)
     tc, ac = config.tactile, config.arm
     report = HealthReport(
         station=f"{config.name} ({config.source})",

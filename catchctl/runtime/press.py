@@ -711,6 +711,21 @@ def _result(
     )
 
 
+def _warm_kernels(cfg: PressConfig) -> None:
+    """Load the controller's compiled kernels before a rig's clock starts.
+
+    A rig's time runs from stage: left to the first control steps, loading them (~0.1 s)
+    trips the 0.1 s watchdog. Another controller like the run's (from the same checks;
+    its station is never staged) presses the simulator through first contact, where the
+    kernels of contact load too: 1.5 s of station time.
+    """
+    from catchctl.devices.simulator import SimulatedStation, SimulatorConfig
+
+    p = _prepare(cfg)
+    sim = SimulatedStation(p.material, SimulatorConfig(template=p.template))
+    run_press_loop(guarded(sim, p.material), p.controller, 1.5)
+
+
 @single_blas_thread
 def run_press(cfg: PressConfig) -> PressResult:
     """Run one press and write its folder. Everything is checked before anything moves.
@@ -732,6 +747,8 @@ def run_press(cfg: PressConfig) -> PressResult:
     trace = _Trace(station.info.taxels, controller, sensor)
     trace.frame_period_s = 1.0 / station.info.frame_rate_hz
     trace.crosstalk = crosstalk_fraction(p.device)
+    if cfg.device == "hardware":
+        _warm_kernels(cfg)
     from catchctl.analysis.report_worker import start_report_worker
 
     # the report's matplotlib is imported, and the report drawn, by a child process
