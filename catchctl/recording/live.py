@@ -56,8 +56,7 @@ LIVE_LINGER_S = 0.3
 LIVE_HANDOFF_S = 0.05
 """How often the hand-off thread passes the queued messages to the SDK, s of wall time:
 a client sees the run at most this much later. Each hand-off takes the interpreter lock
-from the loop for a moment; at 20 per second that is not measurable (at 100 per second
-the loop's median step rose a few %, bench/bench_live.py)."""
+from the loop for a moment, so it is kept rare: 20 per second."""
 
 
 class LiveServer:
