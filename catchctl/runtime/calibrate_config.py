@@ -23,6 +23,12 @@ from catchctl.core.options import Key, option
 from catchctl.errors import InputError, OutputError
 from catchctl.runtime.checks import SEED_MAX, check_float
 from catchctl.runtime.config_checks import check_ranges
+from catchctl.runtime.live_options import (
+    check_live,
+    live_address_option,
+    live_allow_remote_option,
+    live_option,
+)
 from catchctl.runtime.outputs import check_output_dir
 
 __all__ = [
@@ -88,6 +94,10 @@ class CalibrateConfig:
         Draw ``report.png``.
     material_files : tuple of Path
         Extra material files.
+    live, live_address, live_allow_remote : bool, str or None, bool
+        Publish the runs on a Foxglove WebSocket server (``--live``), where
+        (``HOST:PORT``, None: the default; implies live), and whether a non-loopback
+        address is allowed (:mod:`catchctl.runtime.live_options`).
     filter_rate : float
         The regressor filter's pole ``L′``, 1/s.
     block_s : float
@@ -275,6 +285,9 @@ class CalibrateConfig:
     material_files: tuple[Path, ...] = option(
         (), cli="--material-file", help="Extra material TOML file(s).", metavar="FILE"
     )
+    live: bool = live_option()
+    live_address: str | None = live_address_option()
+    live_allow_remote: bool = live_allow_remote_option()
     quantum_n: float = 0.01
     filter_rate: float = FILTER_RATE_PER_S
     block_s: float = BLOCK_S
@@ -311,8 +324,10 @@ def check_calibrate_config(cfg: CalibrateConfig) -> None:
 
 
 def check_calibrate_outputs(cfg: CalibrateConfig, cal_path: Path) -> None:
-    """Can the results folder and the calibration file be written? Before anything runs."""
+    """Can the results folder and the calibration file be written, and the live server
+    listen? Before anything runs."""
     check_output_dir(cfg.out)
     if cal_path.is_dir():
         raise OutputError(f"--calibration-file {cal_path}: is a folder, not a file")
     check_output_dir(cal_path.parent, option="--calibration-file")
+    check_live(cfg)
