@@ -67,6 +67,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from catchctl.analysis.press_trace import PressTrace
+    from catchctl.analysis.report_worker import ReportWorker
 
 __all__ = [
     "DEFAULT_GAINS",
@@ -775,17 +776,30 @@ def run_press(cfg: PressConfig) -> PressResult:
                 progress.close()
         # a SIGTERM from here on waits until the log, report and summary are written
         with deferred_signals():
-            title = f"press {p.material.name} ({run_id}), target {p.target:g} N, {cfg.profile}"
-            worker.submit(
-                trace.arrays(), title, p.theta.to_dict(), cfg.sample_times_s, outcome.stop_reason
-            )
-            samples = trace.metrics(cfg.sample_times_s)
-            result = _result(cfg, p, run_id, outcome, trace, samples)
-            png = worker.result()
-            recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
-            close_log(recorder, outcome)
-            atomic_write_bytes(run_dir / "report.png", png)
-            atomic_write_text(
-                run_dir / "summary.json", json.dumps(result.to_dict(), indent=2, default=float)
-            )
+            return _finish(cfg, p, run_id, run_dir, outcome, trace, worker, recorder)
+
+
+def _finish(
+    cfg: PressConfig,
+    p: _Press,
+    run_id: str,
+    run_dir: Path,
+    outcome: RunOutcome,
+    trace: _Trace,
+    worker: ReportWorker,
+    recorder: RunRecorder,
+) -> PressResult:
+    """After the loop: the report (drawn by ``worker`` meanwhile), the metrics, the log's
+    attachment and end, ``report.png`` and ``summary.json``."""
+    title = f"press {p.material.name} ({run_id}), target {p.target:g} N, {cfg.profile}"
+    worker.submit(trace.arrays(), title, p.theta.to_dict(), cfg.sample_times_s, outcome.stop_reason)
+    samples = trace.metrics(cfg.sample_times_s)
+    result = _result(cfg, p, run_id, outcome, trace, samples)
+    png = worker.result()
+    recorder.add_attachment(schemas.REPORT_ATTACHMENT, png, "image/png")
+    close_log(recorder, outcome)
+    atomic_write_bytes(run_dir / "report.png", png)
+    atomic_write_text(
+        run_dir / "summary.json", json.dumps(result.to_dict(), indent=2, default=float)
+    )
     return result
