@@ -20,6 +20,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import pytest
+from live_client import LiveClient
 from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
@@ -35,7 +36,6 @@ from catchctl.recording.live_address import (
     parse_live_address,
 )
 from catchctl.runtime.press import PressConfig, run_press
-from tests.live_client import LiveClient
 
 REPO = Path(__file__).resolve().parents[1]
 
