@@ -18,6 +18,7 @@ from catchctl.commands.common import user_errors
 from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.commands.options import config_command, config_from_cli, flag
 from catchctl.core.defaults import DEFAULT_MATERIAL
+from catchctl.core.names import BLAS_THREAD_VARIABLES
 from catchctl.errors import (
     CatchctlError,
     DeviceError,
@@ -28,7 +29,7 @@ from catchctl.runtime.materials_config import MaterialsConfig
 from catchctl.runtime.press_config import PressConfig
 from catchctl.runtime.simulate_config import SimulateConfig, check_simulate_config
 
-__all__ = ["BLAS_THREAD_VARIABLES", "app", "main", "user_errors"]
+__all__ = ["app", "main", "user_errors"]
 
 app = typer.Typer(
     name="catchctl",
@@ -214,16 +215,12 @@ def _register_commands() -> None:
 _register_commands()
 
 
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS")
-"""Thread-pool sizes :func:`main` sets to 1 unless the user set them: catchctl's matrices
-are a few hundred numbers a side, too small for BLAS to gain from threads, and an idle
-pool's spinning cost a press ~0.5 s of CPU (docs/benchmarks.md, issue 14's fourth part)."""
-
-
 def main() -> None:
     """Console entry point."""
     # before numpy is imported (nothing is, until a command needs it): the pools are
-    # sized when the BLAS library loads; batch workers inherit the setting
+    # sized when the BLAS library loads; batch workers inherit the setting. catchctl's
+    # matrices are a few hundred numbers a side, too small for BLAS to gain from threads,
+    # and an idle pool's spinning cost a press ~0.5 s of CPU (docs/benchmarks.md)
     for name in BLAS_THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
     try:

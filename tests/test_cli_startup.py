@@ -126,11 +126,12 @@ _THREADS_PROBE = """
 import json, os, sys
 sys.argv = ["catchctl", "--version"]
 from catchctl import cli
+from catchctl.core.names import BLAS_THREAD_VARIABLES
 try:
     cli.main()
 except SystemExit:
     pass
-print(json.dumps({n: os.environ.get(n) for n in cli.BLAS_THREAD_VARIABLES}))
+print(json.dumps({n: os.environ.get(n) for n in BLAS_THREAD_VARIABLES}))
 print(json.dumps("numpy" in sys.modules))
 """
 

@@ -49,6 +49,7 @@ from catchctl.batch.state import (
 )
 from catchctl.batch.tasks import execute_run, with_config, worker_init
 from catchctl.batch.warm import environment, start_warm_forkserver
+from catchctl.core.names import BLAS_THREAD_VARIABLES
 from catchctl.core.progress import RunsProgress
 from catchctl.errors import EXIT_FAILED_RUNS, EXIT_INTERRUPTED, DeviceError, InputError
 from catchctl.runtime.checks import check_int
@@ -148,7 +149,7 @@ class BatchOutcome:
 # --------------------------------------------------------------------------- backends
 
 
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+WORKER_ENV = dict.fromkeys(BLAS_THREAD_VARIABLES, "1")
 """The local workers' environment: one BLAS thread each, as a Dask nanny gives its workers
 (``distributed.nanny.pre-spawn-environ``). A BLAS product summed by more threads rounds
 differently (the plant's truth moved by ~1e-14 N), so this is what makes a run bit-identical

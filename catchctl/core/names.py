@@ -9,6 +9,7 @@ anything.
 from __future__ import annotations
 
 __all__ = [
+    "BLAS_THREAD_VARIABLES",
     "CHANNELS",
     "DEFAULT_EXCITATION_SEQUENCE",
     "DEVICES",
@@ -49,3 +50,12 @@ PARAM_NAMES: tuple[str, ...] = ("epsilon", "a1", "a2", "lambda")
 READINGS: tuple[str, ...] = ("traction", "contact-layer")
 """How the contact force enters the PDE (docs/model.md §1): the superseded face traction,
 or the contact layer."""
+
+BLAS_THREAD_VARIABLES: tuple[str, ...] = (
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "OMP_NUM_THREADS",
+)
+"""The environment variables that size the BLAS libraries' thread pools when they load:
+``catchctl`` (``cli.main``) sets them to 1 unless the user did, and the local batch
+workers get 1 (``batch.runner.WORKER_ENV``), as a Dask nanny gives its workers."""
