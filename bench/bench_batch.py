@@ -190,7 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     from catchctl.batch.runner import run_batch
     from catchctl.commands.batch_output import batch_summary_text
 
-    folder = Path(tempfile.mkdtemp(prefix="batch-", dir=ROOT / "bench" / "out"))
+    scratch = ROOT / "bench" / "out"
+    scratch.mkdir(parents=True, exist_ok=True)  # git-ignored: absent on a clean clone
+    folder = Path(tempfile.mkdtemp(prefix="batch-", dir=scratch))
     out = folder / "run"
     plan = load_protocol(args.protocol, out=out)
     estimate = plan.expected_wall_s(args.jobs)

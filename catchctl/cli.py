@@ -19,6 +19,7 @@ from catchctl.commands.help import CatchctlGroup, command_kwargs, examples
 from catchctl.commands.options import config_command, config_from_cli, flag
 from catchctl.core.defaults import DEFAULT_MATERIAL
 from catchctl.core.names import BLAS_THREAD_VARIABLES
+from catchctl.core.shutdown import skip_final_collection
 from catchctl.errors import (
     CatchctlError,
     DeviceError,
@@ -223,6 +224,7 @@ def main() -> None:
     # and an idle pool's spinning cost a press ~0.5 s of CPU (docs/benchmarks.md)
     for name in BLAS_THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
+    skip_final_collection()
     try:
         app()
     except CatchctlError as exc:  # errors raised outside a command (e.g. callbacks)

@@ -291,3 +291,7 @@ def serve() -> None:
     png = _render_here(*request, figure=figure)
     sys.stdout.buffer.write(len(png).to_bytes(8, "little") + png)
     sys.stdout.buffer.flush()
+    # the press waits for this process to end (``communicate``), and a finalising
+    # interpreter with matplotlib loaded takes ~0.2 s more; a worker that has written
+    # its one answer has nothing left to flush or close
+    os._exit(0)
