@@ -8,6 +8,8 @@ Each module has one job:
   approach speed, default material), each with its unit;
 - ``names``: the closed name lists (devices, channels, force sources, kinds, θ's names);
 - ``files``: atomic file writes;
+- ``realtime``: the interpreter's settings while a device's clock runs;
+- ``shutdown``: a command's process ends without the interpreter's last collection;
 - the shared data types: ``frames`` (:class:`SensorFrame` and its :class:`GroundTruth`),
   ``layouts`` (:class:`TaxelLayout`), ``commands`` (:class:`DepthCommand`,
   :class:`ForceCommand`), ``station`` (:class:`StationInfo` and the channel names).
