@@ -86,6 +86,9 @@ TRACTION_SIGMA_MM = 4.0
 MODE = (1, 2, 3)  # (n, m, p) of the analytic mode; asymmetric so a swapped axis shows
 T_END = 0.1  # open-loop horizon, s
 CATCHCTL = "catchctl ViscoelasticPlant, BDF2, dt 1 ms"
+CATCHCTL_AT = "catchctl ViscoelasticPlant, BDF2, dt"
+LONGER_STEPS_S = (0.002, 0.005, 0.01, 0.02)
+"""Longer steps of the open-loop runs (those that divide the horizon), s."""
 DEFAULT_OUT = Path(__file__).resolve().parent / "out" / "plant.json"
 PYPDE_SOLVERS = ("euler", "implicit", "rk45", "rk45-loose", "bdf-sparse")
 PYPDE_OPTIONAL = ("crank-nicolson", "bdf-dense")
@@ -453,14 +456,15 @@ def openloop_catchctl(
     t_end: float = T_END,
     cls: type = ViscoelasticPlant,
     label: str = "catchctl ViscoelasticPlant, BDF2, dt 1 ms",
+    dt: float = DT,
 ) -> dict[str, Any]:
-    """The plant (BDF2, dt = 1 ms, traction 0) from the exact mode, to ``t_end``."""
+    """The plant (BDF2, step ``dt``, traction 0) from the exact mode, to ``t_end``."""
     x = grid.x[:, None, None]
     y = grid.y[None, :, None]
     z = grid.z[None, None, :]
     phi0 = mode(x, y, z, 0.0)
-    phi_prev = mode(x, y, z, -DT)  # exact history: BDF2 from the first step
-    n_steps = round(t_end / DT)
+    phi_prev = mode(x, y, z, -dt)  # exact history: BDF2 from the first step
+    n_steps = round(t_end / dt)
 
     def run(plant: Any) -> np.ndarray:
         plant.reset(phi0, phi_prev=phi_prev)
@@ -469,7 +473,7 @@ def openloop_catchctl(
         return plant.phi
 
     t0 = time.perf_counter()
-    plant = cls(grid, theta, dt=DT, scheme="bdf2")
+    plant = cls(grid, theta, dt=dt, scheme="bdf2")
     phi = run(plant)
     setup_s = time.perf_counter() - t0
     walls, _ = time_each([lambda: run(plant)] * repeats)
@@ -481,12 +485,13 @@ def openloop_catchctl(
         4 / h**2 * math.sin(k * h / 2) ** 2
         for k, h in zip((kx, ky, kz), (grid.hx, grid.hy, grid.hz), strict=True)
     )
-    z_h = (theta.lam - theta.epsilon * mu_h) * DT
+    z_h = (theta.lam - theta.epsilon * mu_h) * dt
     growth = max(np.abs(np.roots([1.5 - z_h, -2.0, 0.5])))
     peak = float(np.abs(phi0).max())
     predicted = peak * abs(growth**n_steps - math.exp(mode.rate * t_end))
     return {
         "solver": label,
+        "dt_s": dt,
         "steps": n_steps,
         "setup_and_first_run_s": setup_s,
         "wall": summarise(walls),
@@ -714,14 +719,19 @@ def markdown_openloop(rows: list[dict[str, Any]]) -> str:
 
 
 def fastest_comparable(
-    rows: list[dict[str, Any]], reference: dict[str, Any], slack: float = 1.5
+    rows: list[dict[str, Any]],
+    reference: dict[str, Any],
+    slack: float = 1.5,
+    prefix: str = "py-pde",
 ) -> dict[str, Any] | None:
-    """The fastest py-pde row whose RMS error is within ``slack`` × catchctl's (or better)."""
+    """The fastest row of the solvers named ``prefix…`` whose RMS error is within
+    ``slack`` × the reference's (catchctl at 1 ms), or better."""
     ok = [
         r
         for r in rows
         if "failed" not in r
-        and r["solver"].startswith("py-pde")
+        and not r.get("before")
+        and r["solver"].startswith(prefix)
         and math.isfinite(r["rms_error_mm"])
         and r["rms_error_mm"] <= slack * reference["rms_error_mm"]
     ]
@@ -843,10 +853,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         for r in rows:
             if "(before)" in r["solver"]:
                 r["before"] = True
+        # the loop's 1 ms is not an open-loop user's only choice: BDF2 is L-stable, so the
+        # plant may step as long as its error allows, as py-pde's adaptive RK45 does
+        rows += [
+            openloop_catchctl(
+                grid, theta, mode, repeats, case.t_end, label=f"{CATCHCTL_AT} {dt * 1e3:g} ms",
+                dt=dt,
+            )
+            for dt in LONGER_STEPS_S
+            if dt < case.t_end and abs(case.t_end / dt - round(case.t_end / dt)) < 1e-9
+        ]  # fmt: skip
         print(f"[open loop] {case.material}: py-pde {', '.join(solvers)}", file=sys.stderr)
         rows += openloop_pypde(grid, theta, mode, solvers, repeats, case.t_end)
         after = next(r for r in rows if r["solver"].endswith("(after)"))
         fastest = fastest_comparable(rows, after)
+        fastest_own = fastest_comparable(rows, after, prefix=CATCHCTL_AT) or after
+        if fastest_own["wall"]["median_us"] > after["wall"]["median_us"]:
+            fastest_own = after
         open_cases.append(
             {
                 "material": case.material,
@@ -859,6 +882,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "fastest_pypde_at_comparable_error": fastest["solver"] if fastest else None,
                 "catchctl_over_fastest": (
                     after["wall"]["median_us"] / fastest["wall"]["median_us"] if fastest else None
+                ),
+                "fastest_catchctl_at_comparable_error": fastest_own["solver"],
+                "fastest_catchctl_over_fastest": (
+                    fastest_own["wall"]["median_us"] / fastest["wall"]["median_us"]
+                    if fastest
+                    else None
                 ),
             }
         )
@@ -897,7 +926,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(
                 f"\nFastest py-pde solver at catchctl's error or better (RMS ≤ 1.5×): "
                 f"{case['fastest_pypde_at_comparable_error']}; catchctl takes "
-                f"{case['catchctl_over_fastest']:.2f}× its time."
+                f"{case['catchctl_over_fastest']:.2f}× its time at dt 1 ms. Fastest catchctl "
+                f"run at that error (RMS ≤ 1.5× its 1 ms error): "
+                f"{case['fastest_catchctl_at_comparable_error']}, "
+                f"{case['fastest_catchctl_over_fastest']:.2f}× the py-pde solver's time."
             )
     if first:
         print(
