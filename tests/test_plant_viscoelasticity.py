@@ -34,6 +34,8 @@ RAMP_S = 0.05
 def layered():
     """The library mapped for the contact-layer reading."""
     return load_catalogue(reading="contact-layer")
+
+
 SPHERE = SphereTip(13.0, footprint_mm=13.0)
 
 
