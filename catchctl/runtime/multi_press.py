@@ -54,6 +54,7 @@ from catchctl.runtime.press import (
     _make_run_dir,
     _material_for,
     _press_progress,
+    _press_record,
     _profile_peak,
     _theta_for,
     _Trace,
@@ -233,8 +234,6 @@ class _BoardLog:
 def _metadata(cfg: PressConfig, p: _MultiPress, run_id: str) -> dict[str, Any]:
     """The run's metadata: the single press's keys, with ``fingers`` and
     ``finger_count``, and ``target_force_n`` the list of per-fingertip targets."""
-    limits = p.station.limits
-    grid_sensor = "face nodes in contact × cell area, per fingertip (simulation), mm²"
     fingers = [
         {
             "index": j,
@@ -246,44 +245,24 @@ def _metadata(cfg: PressConfig, p: _MultiPress, run_id: str) -> dict[str, Any]:
         }
         for j, (pl, c) in enumerate(zip(p.placements, p.controller.controllers, strict=True))
     ]
-    metadata = {
-        "kind": "press",
-        "run_id": run_id,
-        "material": p.material.name,
-        "device": cfg.device,
-        "theta_used": p.theta.to_dict(),
-        "theta_source": p.theta_source,
-        "gains": {"lambda1": p.gains.lambda1, "lambda2": p.gains.lambda2},
-        "target_force_n": list(p.targets),
-        "profile": cfg.profile,
-        "duration_s": cfg.duration_s,
-        "template": p.placements[0].template.describe(),
-        "finger_count": len(p.placements),
-        "fingers": fingers,
-        "seed": cfg.seed,
-        "sample_times_s": list(cfg.sample_times_s),
-        "frame_period_s": p.controller.frame_period_s,
-        "limits": {
-            "max_force_n": limits.max_force_n,
-            "max_depth_mm": limits.max_depth_mm,
-            "max_speed_mm_s": limits.max_speed_mm_s,
+    truth = [
+        schemas.finger_topic(j, t)
+        for j in range(len(p.placements))
+        for t in (schemas.TOPIC_TRUE_WRENCH, schemas.TOPIC_TRUE_CONTACT)
+    ]
+    return _press_record(
+        cfg,
+        p,
+        run_id,
+        target_force_n=list(p.targets),
+        template=p.placements[0].template.describe(),
+        fingers=fingers,
+        fingertip=p.tip.describe(),
+        ground_truth_topics=[*truth, schemas.TOPIC_TRUE_FACE],
+        contact_area_definitions={
+            "true_area_mm2": "face nodes in contact × cell area, per fingertip (simulation), mm²"
         },
-        "channels_used": ["resultant", "taxels"],
-        "command_line": list(cfg.command_line),
-        "fingertip": p.tip.describe(),
-        "ground_truth_topics": [
-            schemas.finger_topic(j, t)
-            for j in range(len(p.placements))
-            for t in (schemas.TOPIC_TRUE_WRENCH, schemas.TOPIC_TRUE_CONTACT)
-        ]
-        + [schemas.TOPIC_TRUE_FACE],
-        "contact_area_definitions": {"true_area_mm2": grid_sensor},
-    }
-    clash = sorted(set(cfg.extra_metadata) & set(metadata))
-    if clash:
-        raise InputError(f"run metadata key {clash[0]!r} is set by press itself")
-    metadata.update(cfg.extra_metadata)
-    return metadata
+    )
 
 
 @dataclass(frozen=True)

@@ -640,10 +640,50 @@ def _prepare(cfg: PressConfig) -> _Press:
     )
 
 
+_AREA_DEFINITIONS = {
+    "hull_area_mm2": "convex hull of the activated taxel positions (paper §V-C), mm²",
+    "subtaxel_area_mm2": "area on the pad of the contact ellipse fitted to the taxel "
+    "forces: p0 (1 + t·ξ) (1 − |ξ|²)^m, ξ = L (x − c), −1/2 ≤ m ≤ 1, integrated over "
+    "each taxel's cell (docs/sensing.md, 'Contact area'), mm²",
+    "true_area_mm2": "plant: face nodes in contact × cell area (simulation), mm²",
+}
+
+
 def _metadata(cfg: PressConfig, p: _Press, run_id: str) -> dict[str, Any]:
     """The run's metadata record (recording/schemas.py), with ``cfg.extra_metadata``."""
+    sim = cfg.device == "sim"
+    return _press_record(
+        cfg,
+        p,
+        run_id,
+        target_force_n=p.target,
+        template=p.template.describe(),
+        fingertip=p.tip.describe() if sim else "the station's own fingertip",
+        ground_truth_topics=list(schemas.GROUND_TRUTH_TOPICS) if sim else [],
+        contact_area_definitions=_AREA_DEFINITIONS,
+    )
+
+
+def _press_record(
+    cfg: PressConfig,
+    p: Any,
+    run_id: str,
+    *,
+    target_force_n: float | list[float],
+    template: dict[str, Any],
+    fingertip: Any,
+    ground_truth_topics: list[str],
+    contact_area_definitions: dict[str, str],
+    fingers: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """The press's run record, one fingertip's or several's (``fingers``: then
+    ``finger_count`` and ``fingers`` follow ``template``), with ``cfg.extra_metadata``.
+
+    ``p`` is the prepared press: its material, θ and its source, gains, station and
+    controller.
+    """
     limits = p.station.limits
-    metadata = {
+    metadata: dict[str, Any] = {
         "kind": "press",
         "run_id": run_id,
         "material": p.material.name,
@@ -651,31 +691,32 @@ def _metadata(cfg: PressConfig, p: _Press, run_id: str) -> dict[str, Any]:
         "theta_used": p.theta.to_dict(),
         "theta_source": p.theta_source,
         "gains": {"lambda1": p.gains.lambda1, "lambda2": p.gains.lambda2},
-        "target_force_n": p.target,
+        "target_force_n": target_force_n,
         "profile": cfg.profile,
         "duration_s": cfg.duration_s,
-        "template": p.template.describe(),
-        "seed": cfg.seed,
-        "sample_times_s": list(cfg.sample_times_s),
-        "frame_period_s": p.controller.frame_period_s,
-        # the limits the guard enforced and the controller planned within
-        "limits": {
-            "max_force_n": limits.max_force_n,
-            "max_depth_mm": limits.max_depth_mm,
-            "max_speed_mm_s": limits.max_speed_mm_s,
-        },
-        "channels_used": ["resultant", "taxels"],
-        "command_line": list(cfg.command_line),
-        "fingertip": p.tip.describe() if cfg.device == "sim" else "the station's own fingertip",
-        "ground_truth_topics": list(schemas.GROUND_TRUTH_TOPICS) if cfg.device == "sim" else [],
-        "contact_area_definitions": {
-            "hull_area_mm2": "convex hull of the activated taxel positions (paper §V-C), mm²",
-            "subtaxel_area_mm2": "area on the pad of the contact ellipse fitted to the taxel "
-            "forces: p0 (1 + t·ξ) (1 − |ξ|²)^m, ξ = L (x − c), −1/2 ≤ m ≤ 1, integrated over "
-            "each taxel's cell (docs/sensing.md, 'Contact area'), mm²",
-            "true_area_mm2": "plant: face nodes in contact × cell area (simulation), mm²",
-        },
+        "template": template,
     }
+    if fingers is not None:
+        metadata["finger_count"] = len(fingers)
+        metadata["fingers"] = fingers
+    metadata.update(
+        {
+            "seed": cfg.seed,
+            "sample_times_s": list(cfg.sample_times_s),
+            "frame_period_s": p.controller.frame_period_s,
+            # the limits the guard enforced and the controller planned within
+            "limits": {
+                "max_force_n": limits.max_force_n,
+                "max_depth_mm": limits.max_depth_mm,
+                "max_speed_mm_s": limits.max_speed_mm_s,
+            },
+            "channels_used": ["resultant", "taxels"],
+            "command_line": list(cfg.command_line),
+            "fingertip": fingertip,
+            "ground_truth_topics": ground_truth_topics,
+            "contact_area_definitions": contact_area_definitions,
+        }
+    )
     clash = sorted(set(cfg.extra_metadata) & set(metadata))
     if clash:
         raise InputError(f"run metadata key {clash[0]!r} is set by press itself")
