@@ -131,9 +131,16 @@ def test_the_boards_forces_are_the_plants_quantised(rig_live):
     true_wrench = dict(msgs[schemas.TOPIC_TRUE_WRENCH])
     wrench = dict(msgs[schemas.TOPIC_WRENCH])
     depth = dict(msgs[schemas.TOPIC_DEPTH_COMMAND])
-    pressed = [
-        (ns, m) for ns, m in msgs[schemas.TOPIC_TAXELS] if abs(depth[ns].depth - DEPTH_MM) < 1e-9
+    taxels = msgs[schemas.TOPIC_TAXELS]
+    # the server stops while the rig's thread publishes: the frame it was sending may
+    # arrive in part, but only that one, at the end
+    whole = [
+        (ns, m) for ns, m in taxels if all(ns in d for d in (truth, true_wrench, wrench, depth))
     ]
+    cut = [ns for ns, _ in taxels if ns not in dict(whole)]
+    assert not cut or min(cut) > whole[-1][0], f"frames cut before the stream's end: {cut}"
+    assert len(cut) <= 1
+    pressed = [(ns, m) for ns, m in whole if abs(depth[ns].depth - DEPTH_MM) < 1e-9]
     assert len(pressed) >= 10
     heights = np.asarray(rig.layout.heights_mm, dtype=np.float32)
     for ns, msg in pressed:
