@@ -86,17 +86,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {labels[case]} | {ex:.3f} | {whole:.2f} |")
     print(f"| now ÷ before | {med['with'][0] / med['without'][0]:.2f} | "
           f"{med['with'][1] / med['without'][1]:.2f} |")  # fmt: skip
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from bench_plant import cpu_model
+
     print(
         f"\n{args.repeats} rounds, medians; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-        f"{os.cpu_count()} cores ({cpu or 'unknown CPU'}), not pinned, Python "
+        f"{os.cpu_count()} cores ({cpu_model()}), not pinned, Python "
         f"{sys.version.split()[0]}; load average {load0:.1f} at the start, "
         f"{os.getloadavg()[0]:.1f} at the end."
     )
