@@ -12,12 +12,13 @@ import sys
 import pytest
 
 from catchctl.batch import tasks
+from catchctl.runtime.signals import in_finalizer
 
 
 @pytest.fixture
 def redelivered(monkeypatch):
     sent: list[int] = []
-    monkeypatch.setattr(tasks, "_redeliver", lambda signum: sent.append(signum))
+    monkeypatch.setattr(tasks, "redeliver", lambda signum: sent.append(signum))
     return sent
 
 
@@ -57,7 +58,7 @@ def test_an_interrupt_inside_a_finalizer_comes_again_after_it(redelivered):
 
 def test_the_finalizer_check_looks_up_the_whole_stack():
     def inner():
-        return tasks._in_finalizer(sys._getframe())
+        return in_finalizer(sys._getframe())
 
     class Finalized:
         result = None

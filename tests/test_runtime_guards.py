@@ -103,6 +103,25 @@ def test_sigterm_raises_terminated_and_a_second_one_is_ignored():
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
 
 
+def test_a_sigterm_taken_inside_a_finalizer_is_not_lost(capfd):
+    """Raised in a ``__del__`` it would be printed as "Exception ignored" and dropped, and
+    every later SIGTERM ignored: it is sent again once the finalizer has returned."""
+
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            t = time.monotonic()
+            while time.monotonic() - t < 0.05:
+                pass  # the handler runs here, inside the finalizer
+
+    with terminate_like_interrupt():
+        with pytest.raises(Terminated):
+            obj = Finalized()
+            del obj
+            time.sleep(1)  # the signal sent again arrives here
+    assert "Exception ignored" not in capfd.readouterr().err
+
+
 def test_a_signal_while_writing_waits_for_the_end_of_the_block():
     done = []
     with terminate_like_interrupt():

@@ -15,7 +15,6 @@ import json
 import os
 import signal
 import socket
-import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -28,6 +27,7 @@ from catchctl.core.options import from_data, protocol_keys, to_data
 from catchctl.errors import CatchctlError
 from catchctl.runtime.calibrate_config import CalibrateConfig
 from catchctl.runtime.press_config import PressConfig
+from catchctl.runtime.signals import in_finalizer, redeliver
 
 __all__ = [
     "calibrate_config",
@@ -46,30 +46,13 @@ def _on_sigint(signum: int, frame: Any) -> None:
     # a worker in a run gets one KeyboardInterrupt, which the run loop turns into a
     # retract and a recorded stop; a second Ctrl-C does not cut the retract short.
     if _INTERRUPT["active"] and not _INTERRUPT["raised"]:
-        if _in_finalizer(frame):
-            # raised in a __del__ (llvmlite's, when numba loads a kernel), the interrupt
-            # would be printed as "Exception ignored" and lost: the run would go on to
-            # its end. Deliver it again once the finalizer has returned.
-            _redeliver(signum)
+        if in_finalizer(frame):
+            # raised in a __del__ the interrupt would be printed as "Exception ignored"
+            # and lost, and the run would go on to its end
+            redeliver(signum)
             return
         _INTERRUPT["raised"] = True
         raise KeyboardInterrupt
-
-
-def _in_finalizer(frame: Any) -> bool:
-    """Whether ``frame`` (the code a signal interrupted) runs inside a ``__del__``."""
-    while frame is not None:
-        if frame.f_code.co_name == "__del__":
-            return True
-        frame = frame.f_back
-    return False
-
-
-def _redeliver(signum: int, delay_s: float = 0.005) -> None:
-    """Send ``signum`` to this process again after ``delay_s``."""
-    timer = threading.Timer(delay_s, os.kill, (os.getpid(), signum))
-    timer.daemon = True
-    timer.start()
 
 
 def worker_init() -> None:

@@ -7,12 +7,14 @@ so the run loop retracts and records the stop exactly as for Ctrl-C, and the com
 exits with 128 + the signal number (143, 129). Only the first signal unwinds; later ones
 are noted and ignored, so that a second ``kill`` cannot cut the retract or the writing
 of the log short. Inside :func:`deferred_signals` (writing the report and the summary)
-a signal is held until the block ends.
+a signal is held until the block ends. A signal that arrives while a finalizer runs is
+sent again once it has returned (:func:`in_finalizer`, :func:`redeliver`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from collections.abc import Iterator
@@ -20,7 +22,13 @@ from typing import Any
 
 from catchctl.errors import Terminated
 
-__all__ = ["HANDLED", "deferred_signals", "terminate_like_interrupt"]
+__all__ = [
+    "HANDLED",
+    "deferred_signals",
+    "in_finalizer",
+    "redeliver",
+    "terminate_like_interrupt",
+]
 
 HANDLED = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s)
 """The signals handled like Ctrl-C (SIGHUP does not exist on Windows)."""
@@ -41,8 +49,32 @@ def _handler(signum: int, frame: Any) -> None:
         if _state.pending is None and not _state.raised:
             _state.pending = signum
         return
+    if in_finalizer(frame):
+        redeliver(signum)
+        return
     _state.raised = True
     raise Terminated(signum)
+
+
+def in_finalizer(frame: Any) -> bool:
+    """Whether ``frame`` (the code a signal interrupted) runs inside a ``__del__``.
+
+    An exception raised there (llvmlite's finalizers run whenever numba loads a kernel)
+    is printed as "Exception ignored" and dropped: a signal handler that raises once
+    must not spend its one raise there.
+    """
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def redeliver(signum: int, delay_s: float = 0.005) -> None:
+    """Send ``signum`` to this process again after ``delay_s`` (past the finalizer)."""
+    timer = threading.Timer(delay_s, os.kill, (os.getpid(), signum))
+    timer.daemon = True
+    timer.start()
 
 
 @contextlib.contextmanager
