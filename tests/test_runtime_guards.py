@@ -122,6 +122,27 @@ def test_a_sigterm_taken_inside_a_finalizer_is_not_lost(capfd):
     assert "Exception ignored" not in capfd.readouterr().err
 
 
+def test_a_ctrl_c_taken_inside_a_finalizer_is_not_lost(capfd):
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            t = time.monotonic()
+            while time.monotonic() - t < 0.05:
+                pass
+
+    before = signal.getsignal(signal.SIGINT)
+    with terminate_like_interrupt():
+        with pytest.raises(KeyboardInterrupt):
+            obj = Finalized()
+            del obj
+            time.sleep(1)
+        with pytest.raises(KeyboardInterrupt):  # every Ctrl-C raises, as Python's own
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+    assert signal.getsignal(signal.SIGINT) is before
+    assert "Exception ignored" not in capfd.readouterr().err
+
+
 def test_a_signal_while_writing_waits_for_the_end_of_the_block():
     done = []
     with terminate_like_interrupt():

@@ -77,13 +77,26 @@ def redeliver(signum: int, delay_s: float = 0.005) -> None:
     timer.start()
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    """Python's own Ctrl-C (a :class:`KeyboardInterrupt` every time), except inside a
+    finalizer, where it would be dropped: there it comes again after the finalizer."""
+    if in_finalizer(frame):
+        redeliver(signum)
+        return
+    raise KeyboardInterrupt
+
+
 @contextlib.contextmanager
 def terminate_like_interrupt() -> Iterator[None]:
-    """SIGTERM and SIGHUP raise :class:`Terminated` inside the block (main thread only)."""
+    """SIGTERM and SIGHUP raise :class:`Terminated` inside the block (main thread only);
+    Ctrl-C raises :class:`KeyboardInterrupt` as Python's default handler does, but is
+    not lost in a finalizer."""
     if threading.current_thread() is not threading.main_thread() or _state.active:
         yield
         return
     old = {s: signal.signal(s, _handler) for s in HANDLED}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        old[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     _state.active, _state.raised, _state.deferring, _state.pending = True, False, 0, None
     try:
         yield
