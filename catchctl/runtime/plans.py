@@ -130,27 +130,14 @@ def press_plan(
         Record the controller's output at steps 0, n, 2n, ... (press logs it at 100 Hz:
         recording only those spares the 1 kHz loop a message per step).
     """
-    if record_every < 1:
-        raise InputError(f"record_every must be >= 1, got {record_every!r}")
-    return _press(controller, plan_steps(duration_s, control_dt_s), control_dt_s, record_every)
-
-
-def _press(controller: Any, steps: int, control_dt_s: float, record_every: int) -> Plan:
-    yield _STAGE
-    controller.reset()
-    for k in range(steps):
-        frame = yield _READ
-        if frame is not None:
-            controller.on_frame(frame.t, frame.resultant_force, frame.ee_depth)
-            yield (RECORD, "frame", frame)
-        t_next = (k + 1) * control_dt_s
-        out = controller.step(t_next)
-        yield (MOVE, DepthCommand(out.command_depth_mm))
-        if not k % record_every:
-            yield (RECORD, "control", out)
-        yield (WAIT, t_next)
-    yield from _last_frame()
-    yield _UNSTAGE
+    return _closed_loop(
+        controller,
+        duration_s,
+        control_dt_s,
+        record_every,
+        feed=lambda f: controller.on_frame(f.t, f.resultant_force, f.ee_depth),
+        command=lambda out: DepthCommand(out.command_depth_mm),
+    )
 
 
 def multi_press_plan(
@@ -164,25 +151,53 @@ def multi_press_plan(
     with a tuple of :class:`DepthCommand`; ``controller.step(t)`` returns one
     :class:`~catchctl.control.press_controller.ControlOutput` per fingertip).
     """
+    return _closed_loop(
+        controller,
+        duration_s,
+        control_dt_s,
+        record_every,
+        feed=controller.on_frame,
+        command=lambda outs: tuple(DepthCommand(o.command_depth_mm) for o in outs),
+    )
+
+
+def _closed_loop(
+    controller: Any,
+    duration_s: float,
+    control_dt_s: float,
+    record_every: int,
+    feed: Callable[[Any], None],
+    command: Callable[[Any], Any],
+) -> Plan:
+    """The press plans' checks (made when the plan is made), then their steps."""
     if record_every < 1:
         raise InputError(f"record_every must be >= 1, got {record_every!r}")
     steps = plan_steps(duration_s, control_dt_s)
-    return _multi_press(controller, steps, control_dt_s, record_every)
+    return _closed_loop_steps(controller, steps, control_dt_s, record_every, feed, command)
 
 
-def _multi_press(controller: Any, steps: int, control_dt_s: float, record_every: int) -> Plan:
+def _closed_loop_steps(
+    controller: Any,
+    steps: int,
+    control_dt_s: float,
+    record_every: int,
+    feed: Callable[[Any], None],
+    command: Callable[[Any], Any],
+) -> Plan:
+    """Every step: the newest frame to ``feed``, the controller's output through
+    ``command`` to the station, every ``record_every``-th output recorded."""
     yield _STAGE
     controller.reset()
     for k in range(steps):
         frame = yield _READ
         if frame is not None:
-            controller.on_frame(frame)
+            feed(frame)
             yield (RECORD, "frame", frame)
         t_next = (k + 1) * control_dt_s
-        outs = controller.step(t_next)
-        yield (MOVE, tuple(DepthCommand(o.command_depth_mm) for o in outs))
+        out = controller.step(t_next)
+        yield (MOVE, command(out))
         if not k % record_every:
-            yield (RECORD, "control", outs)
+            yield (RECORD, "control", out)
         yield (WAIT, t_next)
     yield from _last_frame()
     yield _UNSTAGE
