@@ -230,11 +230,7 @@ class HardwareStation:
         except CatchctlError:
             pass
         finally:
-            self.tactile.close()
-            self.arm.disconnect()
-            if self._real_time:
-                leave_real_time()
-                self._real_time = False
+            self._release()
 
     def unstage(self) -> None:
         """Stop if still moving, then disconnect both devices."""
@@ -243,11 +239,15 @@ class HardwareStation:
                 self.stop()
         finally:
             self._staged = False
-            self.tactile.close()
-            self.arm.disconnect()
-            if self._real_time:
-                leave_real_time()
-                self._real_time = False
+            self._release()
+
+    def _release(self) -> None:
+        """Disconnect both devices and give the interpreter its settings back."""
+        self.tactile.close()
+        self.arm.disconnect()
+        if self._real_time:
+            leave_real_time()
+            self._real_time = False
 
     def now(self) -> float:
         """Seconds since the end of stage (``time.monotonic``)."""
